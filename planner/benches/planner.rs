@@ -1,0 +1,2 @@
+//! Planner benchmarks.
+fn main() {}

@@ -1,0 +1,2 @@
+//! `cape-plan`: plan and edit on scene files.
+fn main() {}

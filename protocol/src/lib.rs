@@ -1,0 +1,1 @@
+//! CaPE fleet wire protocol.
