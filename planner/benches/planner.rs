@@ -1,2 +1,0 @@
-//! Planner benchmarks.
-fn main() {}
