@@ -1,0 +1,2 @@
+//! RRT benchmarks (filled by the planner work).
+fn main() {}

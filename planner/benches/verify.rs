@@ -1,0 +1,2 @@
+//! Verifier benchmarks (filled by the verifier work).
+fn main() {}
