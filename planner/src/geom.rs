@@ -209,7 +209,7 @@ pub fn subdivide(path: &[Pose], max_step: f64) -> Path {
 
 /// The fewest equal steps, each no longer than `max_step`, that cover `length` (at least 1).
 pub fn steps_needed(length: f64, max_step: f64) -> usize {
-    if !(max_step > 0.0) || !length.is_finite() {
+    if max_step.is_nan() || max_step <= 0.0 || !length.is_finite() {
         return 1;
     }
     // A hair of slack so a segment of exactly max_step (up to rounding) is one step.
