@@ -1,0 +1,117 @@
+//! Zenoh configuration for an agent: a JSON5 file given with `--zenoh`, or the laptop
+//! default shipped as `fleet_configs/zenoh/laptop.json5`.
+
+use std::path::{Path, PathBuf};
+
+/// The laptop default: peers on loopback meeting at a rendezvous port, no multicast. The
+/// same text as `fleet_configs/zenoh/laptop.json5`, built in so the binary needs no file.
+pub const LAPTOP_CONFIG: &str = include_str!("../../fleet_configs/zenoh/laptop.json5");
+
+/// Why a Zenoh configuration could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ZenohConfigError {
+    /// The file could not be read.
+    #[error("{path}: cannot read Zenoh config: {source}")]
+    Read {
+        /// The file named with `--zenoh`.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file is not a valid Zenoh JSON5 config (Zenoh's message names the key or line).
+    #[error("{origin}: invalid Zenoh config: {message}")]
+    Invalid {
+        /// The file, or `built-in laptop config`.
+        origin: String,
+        /// What Zenoh said.
+        message: String,
+    },
+}
+
+/// Loads the config at `path`, or the laptop default when `path` is `None`.
+pub fn load(path: Option<&Path>) -> Result<zenoh::Config, ZenohConfigError> {
+    match path {
+        None => parse(LAPTOP_CONFIG, "built-in laptop config"),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|source| ZenohConfigError::Read {
+                path: p.to_path_buf(),
+                source,
+            })?;
+            parse(&text, &p.display().to_string())
+        }
+    }
+}
+
+/// Parses JSON5 config text; `origin` names it in errors.
+pub fn parse(text: &str, origin: &str) -> Result<zenoh::Config, ZenohConfigError> {
+    zenoh::Config::from_json5(text).map_err(|e| ZenohConfigError::Invalid {
+        origin: origin.to_string(),
+        message: e.to_string(),
+    })
+}
+
+/// A config for in-process tests and child processes on one machine: a peer listening on
+/// `tcp/127.0.0.1:0` (the OS picks the port), connecting to `connect`, with multicast
+/// scouting off so nothing leaves loopback.
+pub fn loopback_peer(connect: &[String]) -> Result<zenoh::Config, ZenohConfigError> {
+    let endpoints = serde_json::to_string(connect).unwrap_or_else(|_| "[]".to_string());
+    let text = format!(
+        r#"{{
+  mode: "peer",
+  listen: {{ endpoints: ["tcp/127.0.0.1:0"] }},
+  connect: {{ endpoints: {endpoints}, timeout_ms: 0, exit_on_failure: false,
+             retry: {{ period_init_ms: 100, period_max_ms: 500, period_increase_factor: 2 }} }},
+  scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: true }} }},
+}}"#
+    );
+    parse(&text, "loopback peer config")
+}
+
+/// The TCP endpoints a session listens on, e.g. `tcp/127.0.0.1:41234`, for others to
+/// connect to.
+pub async fn listen_endpoints(session: &zenoh::Session) -> Vec<String> {
+    session
+        .info()
+        .locators()
+        .await
+        .into_iter()
+        .map(|l| l.to_string())
+        .filter(|l| l.starts_with("tcp/"))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn laptop_default_parses() {
+        assert!(load(None).is_ok());
+    }
+
+    #[test]
+    fn every_shipped_zenoh_config_parses() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../fleet_configs/zenoh");
+        let mut n = 0;
+        for entry in std::fs::read_dir(dir).expect("fleet_configs/zenoh") {
+            let path = entry.expect("entry").path();
+            if path.extension().is_some_and(|e| e == "json5") {
+                load(Some(&path)).unwrap_or_else(|e| panic!("{e}"));
+                n += 1;
+            }
+        }
+        assert!(n >= 2, "expected the shipped configs, found {n}");
+    }
+
+    #[test]
+    fn bad_config_names_the_file() {
+        let dir = std::env::temp_dir().join(format!("cape-zcfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("tmp");
+        let path = dir.join("bad.json5");
+        std::fs::write(&path, "{ mode: \"peer\", listen: { endpoints: 7 } }").expect("write");
+        let err = load(Some(&path)).expect_err("must fail").to_string();
+        assert!(err.contains("bad.json5"), "{err}");
+        let missing = load(Some(&dir.join("missing.json5"))).expect_err("must fail");
+        assert!(matches!(missing, ZenohConfigError::Read { .. }));
+    }
+}
