@@ -1735,6 +1735,247 @@ mod tests {
         }
     }
 
+    // ---- The shipped parking lot (fleet_configs/maps/parking_lot.toml) -----------------
+
+    use crate::geom::{Footprint, VehicleParams};
+
+    fn lot() -> Map {
+        Map::load(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../fleet_configs/maps/parking_lot.toml"
+        ))
+        .unwrap()
+    }
+
+    /// Smallest gap between the footprint at `pose` and any obstacle, and the name of it.
+    fn obstacle_clearance(map: &Map, fp: &Footprint, pose: &Pose) -> (f64, String) {
+        let corners = fp.corners(pose);
+        map.obstacles
+            .iter()
+            .map(|o| (poly::polygon_distance(&corners, &o.polygon), o.name.clone()))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .unwrap()
+    }
+
+    /// Smallest gap between the footprint at `pose` and the map boundary (negative outside).
+    fn boundary_clearance(map: &Map, fp: &Footprint, pose: &Pose) -> f64 {
+        fp.corners(pose)
+            .iter()
+            .map(|c| c.x.min(map.width - c.x).min(c.y).min(map.height - c.y))
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    fn near(a: f64, b: f64) -> bool {
+        (a - b).abs() < 1e-6
+    }
+
+    #[test]
+    fn parking_lot_inventory() {
+        let map = lot();
+        assert_eq!(
+            (map.width, map.height, map.units_per_meter),
+            (4000.0, 3000.0, 100.0)
+        );
+        let names: Vec<&str> = map.places.iter().map(|p| p.name.as_str()).collect();
+        let mut sorted = names.clone();
+        sorted.sort();
+        assert_eq!(
+            sorted,
+            ["1", "2", "3", "4", "5", "6", "7", "8", "9", "A", "B", "C"]
+        );
+        assert_eq!(map.place_kind("8"), Some(PlaceKind::Exit));
+        let charging: Vec<&str> = map
+            .places
+            .iter()
+            .filter(|p| p.kind == PlaceKind::Charging)
+            .map(|p| p.name.as_str())
+            .collect();
+        assert_eq!(charging, ["B", "C"]);
+        let count = |k: ObstacleKind| map.obstacles.iter().filter(|o| o.kind == k).count();
+        assert_eq!(count(ObstacleKind::ParkedCar), 13);
+        assert_eq!(count(ObstacleKind::Fence), 4);
+        assert_eq!(count(ObstacleKind::Curb), 4);
+        assert_eq!(count(ObstacleKind::Island), 2);
+        for f in [
+            "fence_north",
+            "fence_south",
+            "fence_west",
+            "fence_east",
+            "parked_car_3",
+        ] {
+            assert!(map.obstacle(f).is_some(), "{f}");
+        }
+        // 8 bays per row, 3 rows: 11 free parking/charging bays + 13 parked cars.
+        assert_eq!(map.places.len() - 1 + count(ObstacleKind::ParkedCar), 24);
+        // The exit gap: nothing on the east edge between y 2340 and 2970.
+        for y in (2345..2970).step_by(5) {
+            assert!(
+                map.obstacle_at(&Point::new(3999.0, y as f64)).is_none(),
+                "{y}"
+            );
+        }
+        let exit = map.place("8").unwrap().pose;
+        assert_eq!(exit, Pose::new(3700.0, 2655.0, 0.0));
+    }
+
+    #[test]
+    fn parking_lot_places_are_clear() {
+        let map = lot();
+        let v = VehicleParams::default();
+        assert_eq!((v.footprint.length, v.footprint.width), (450.0, 200.0));
+        for p in &map.places {
+            let (gap, what) = obstacle_clearance(&map, &v.footprint, &p.pose);
+            assert!(
+                gap >= v.safety_margin,
+                "place {}: {gap} from {what}",
+                p.name
+            );
+            let b = boundary_clearance(&map, &v.footprint, &p.pose);
+            assert!(
+                b >= v.safety_margin,
+                "place {}: {b} from the boundary",
+                p.name
+            );
+        }
+        // Hand-computed: spot 1 (880, 310, -90) spans x 780..980, y 85..535. The north fence
+        // ends at y 30 (gap 55), curb_north_west at x 720 (gap 60), parked_car_1 starts at
+        // x 1100 (gap 120).
+        let one = map.place("1").unwrap().pose;
+        assert_eq!(one, Pose::new(880.0, 310.0, -90.0));
+        let corners = v.footprint.corners(&one);
+        let gap =
+            |name: &str| poly::polygon_distance(&corners, &map.obstacle(name).unwrap().polygon);
+        assert!(near(gap("fence_north"), 55.0));
+        assert!(near(gap("curb_north_west"), 60.0));
+        assert!(near(gap("parked_car_1"), 120.0));
+        assert!(near(obstacle_clearance(&map, &v.footprint, &one).0, 55.0));
+        // Spot 5 (1200, 1500, 90), y 1275..1725: parked_car_10 behind it across the
+        // back-to-back rows starts at y 1835 (gap 110); neighbours at 120.
+        let five = map.place("5").unwrap().pose;
+        let corners = v.footprint.corners(&five);
+        let gap =
+            |name: &str| poly::polygon_distance(&corners, &map.obstacle(name).unwrap().polygon);
+        assert!(near(gap("parked_car_10"), 110.0));
+        assert!(near(gap("parked_car_5"), 120.0));
+        assert!(near(gap("parked_car_6"), 120.0));
+        // Spot 7 (3120, 1500, 90), x 3020..3220: curb_middle_east at 3280 (gap 60).
+        let seven = map.place("7").unwrap().pose;
+        let corners = v.footprint.corners(&seven);
+        assert!(near(
+            poly::polygon_distance(&corners, &map.obstacle("curb_middle_east").unwrap().polygon),
+            60.0
+        ));
+        // The exit (3700, 2655, 0) spans x 3475..3925: 75 from the east edge of the map,
+        // y 2555..2755: 215 from fence_east (ends at 2340) and from fence_south (2970).
+        assert!(near(
+            boundary_clearance(&map, &v.footprint, &map.place("8").unwrap().pose),
+            75.0
+        ));
+        assert!(near(
+            obstacle_clearance(&map, &v.footprint, &map.place("8").unwrap().pose).0,
+            215.0
+        ));
+    }
+
+    /// The aisle-mouth pose of a bay: on the aisle's centre line in line with the bay, i.e.
+    /// half a bay depth (280) plus half an aisle (315) behind the place's pose.
+    fn mouth(p: &Place) -> Pose {
+        let (s, c) = p.pose.theta.to_radians().sin_cos();
+        Pose::new(p.pose.x - 595.0 * c, p.pose.y - 595.0 * s, p.pose.theta)
+    }
+
+    #[test]
+    fn parking_lot_spin_at_every_mouth() {
+        let map = lot();
+        let v = VehicleParams::default();
+        let r = v.footprint.circumradius();
+        assert!((r - 246.22).abs() < 0.01, "{r}");
+        for p in &map.places {
+            let m = if p.kind == PlaceKind::Exit {
+                p.pose
+            } else {
+                mouth(p)
+            };
+            // Mouths are on the aisle centre lines y = 905 (north aisle) and y = 2655 (south).
+            if p.kind != PlaceKind::Exit {
+                assert!(near(m.y, 905.0) || near(m.y, 2655.0), "{}: {m:?}", p.name);
+                assert!(near(m.x, p.pose.x));
+            }
+            // The spin circle plus the margin is clear of everything ...
+            for o in &map.obstacles {
+                let d = o
+                    .polygon
+                    .iter()
+                    .zip(o.polygon.iter().cycle().skip(1))
+                    .map(|(a, b)| poly::point_segment_distance(&m.point(), a, b))
+                    .fold(f64::INFINITY, f64::min);
+                assert!(!o.contains_point(&m.point()));
+                assert!(
+                    d >= r + v.safety_margin,
+                    "{}: mouth {d} from {}",
+                    p.name,
+                    o.name
+                );
+            }
+            // ... and so is the footprint at every heading (5 degree steps).
+            for k in 0..72 {
+                let pose = Pose::new(m.x, m.y, k as f64 * 5.0);
+                let (gap, what) = obstacle_clearance(&map, &v.footprint, &pose);
+                assert!(
+                    gap >= v.safety_margin,
+                    "{} at {pose:?}: {gap} from {what}",
+                    p.name
+                );
+                assert!(boundary_clearance(&map, &v.footprint, &pose) >= v.safety_margin);
+            }
+        }
+        // Hand-computed: the mouth of spot 1 is (880, 905); the nearest obstacle corner is
+        // curb_north_west's (720, 590), sqrt(160^2 + 315^2) = 353.3 away, > 246.2 + 30.
+        let one = mouth(map.place("1").unwrap());
+        assert_eq!((one.x, one.y), (880.0, 905.0));
+    }
+
+    #[test]
+    fn parking_lot_aisles_let_two_cars_pass() {
+        let map = lot();
+        let v = VehicleParams::default();
+        // Side by side, 130 either side of the centre line: footprints 60 apart (separation).
+        let half = (v.footprint.width + v.separation) / 2.0;
+        let check = |a: Pose, b: Pose| {
+            for pose in [a, b] {
+                let (gap, what) = obstacle_clearance(&map, &v.footprint, &pose);
+                assert!(gap >= v.safety_margin, "{pose:?}: {gap} from {what}");
+                assert!(boundary_clearance(&map, &v.footprint, &pose) >= v.safety_margin);
+            }
+            let gap = poly::polygon_distance(&v.footprint.corners(&a), &v.footprint.corners(&b));
+            assert!(gap >= v.separation - 1e-9);
+        };
+        for x in (400..=3600).step_by(50) {
+            let x = x as f64;
+            // North aisle (y 590..1220) and south aisle (y 2340..2970), head-on.
+            check(
+                Pose::new(x, 905.0 - half, 0.0),
+                Pose::new(x, 905.0 + half, 180.0),
+            );
+            check(
+                Pose::new(x, 2655.0 - half, 0.0),
+                Pose::new(x, 2655.0 + half, 180.0),
+            );
+        }
+        for y in (1220..=2340).step_by(50) {
+            let y = y as f64;
+            // West (x 30..680) and east (x 3320..3970) cross aisles.
+            check(
+                Pose::new(355.0 - half, y, 90.0),
+                Pose::new(355.0 + half, y, -90.0),
+            );
+            check(
+                Pose::new(3645.0 - half, y, 90.0),
+                Pose::new(3645.0 + half, y, -90.0),
+            );
+        }
+    }
+
     proptest! {
         #[test]
         fn garbage_never_panics(text in "\\PC{0,400}") {
