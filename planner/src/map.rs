@@ -212,13 +212,13 @@ impl Obstacle {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Location {
     /// The file as the user named it, or a label such as `<string>`.
-    pub file: String,
+    pub file: Box<str>,
     /// 1-based line.
     pub line: usize,
     /// The list item, e.g. `obstacle "island_2"`, `agent "car_1"` or `peer #2`.
-    pub item: Option<String>,
+    pub item: Option<Box<str>>,
     /// The key (a dotted path outside list items, e.g. `world.max_steps`).
-    pub key: Option<String>,
+    pub key: Option<Box<str>>,
 }
 
 impl fmt::Display for Location {
@@ -719,7 +719,7 @@ fn obstacle_polygon(
             }
             let (x, y, w, h) = (v[0], v[1], v[2], v[3]);
             for value in [w, h] {
-                if !(value > 0.0) {
+                if value.is_nan() || value <= 0.0 {
                     return Err(MapError::BadNumber {
                         at,
                         expected: "a positive rect size w and h",
@@ -807,7 +807,8 @@ fn obstacle_polygon(
         return Err(MapError::SelfIntersecting { at, detail });
     }
     // A simple polygon that is only a sliver.
-    if !(poly::signed_area(&polygon).abs() > 1e-12 * scale) {
+    let area = poly::signed_area(&polygon).abs();
+    if area.is_nan() || area <= 1e-12 * scale {
         return Err(MapError::ZeroArea { at });
     }
     Ok((polygon, at))
@@ -930,10 +931,10 @@ impl<'a> Source<'a> {
     /// A location at a byte offset.
     pub fn at(&self, offset: usize, item: Option<String>, key: Option<&str>) -> Location {
         Location {
-            file: self.file.to_string(),
+            file: self.file.into(),
             line: self.line_of(offset),
-            item,
-            key: key.map(str::to_string),
+            item: item.map(String::into_boxed_str),
+            key: key.map(Box::from),
         }
     }
 
@@ -985,10 +986,10 @@ impl<'a> Source<'a> {
             });
         }
         let at = Location {
-            file: self.file.to_string(),
+            file: self.file.into(),
             line: self.line_of(span.start),
-            item,
-            key,
+            item: item.map(String::into_boxed_str),
+            key: key.map(String::into_boxed_str),
         };
         (at, message)
     }
