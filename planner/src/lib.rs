@@ -8,6 +8,7 @@
 //! - [`map`]: maps loaded from TOML and validated.
 //! - [`collision`]: the swept footprint against obstacles and the map boundary, and
 //!   vehicle–vehicle separation per step.
+//! - [`costmap`]: occupancy grid and grid cost-to-go towards the map's places.
 //! - [`homotopy`]: homotopy class signatures of paths.
 //! - [`rrt`]: the homotopy-aware RRT that proposes candidate paths.
 //! - [`predict`]: peer path prediction.
@@ -19,6 +20,7 @@
 //! degrees, 0° facing +x, +90° facing +y, normalised to (-180, 180]. Lengths are map units.
 
 pub mod collision;
+pub mod costmap;
 pub mod dsl;
 pub mod fleet;
 pub mod geom;
