@@ -1,1 +1,3 @@
 //! CaPE fleet negotiation.
+pub mod backend;
+pub mod offline;

@@ -1,0 +1,3 @@
+//! The offline language backend (WIP).
+pub mod goals;
+pub mod utterance;
