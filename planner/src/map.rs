@@ -884,13 +884,11 @@ pub(crate) fn describe(
                 }
                 return (None, Some(k.clone()));
             }
-            if path.len() > 1 {
-                let item = match name_of(&path[..1], rule.name_key) {
-                    Some(n) => item_label(rule.label, &n),
-                    None => rule.label.to_string(),
-                };
-                return (Some(item), first_key(&path[1..]));
-            }
+            let item = match name_of(&path[..1], rule.name_key) {
+                Some(n) => item_label(rule.label, &n),
+                None => rule.label.to_string(),
+            };
+            return (Some(item), first_key(&path[1..]));
         }
     }
     let keys: Vec<&str> = path
