@@ -1090,6 +1090,55 @@ mod tests {
     }
 
     #[test]
+    fn design_example_loads() {
+        // The fleet of DESIGN.md §12, verbatim (its [language.openai] is present but unused).
+        let f = Fleet::from_toml_str(
+            r#"
+fleet = "demo"
+map = "maps/parking_lot.toml"
+[world]
+max_steps = 400
+trigger_radius = 700
+cooldown_steps = 3
+step_hz = 5                  # live steps per second (kinematic bodies, real-time mode)
+[vehicle]
+footprint = [450, 200]       # length, width
+max_step = 150               # longest move in one step
+safety_margin = 30
+separation = 60              # extra gap between footprints
+[language]
+backend = "offline"          # offline | openai: the default for every step
+# program = "openai"         # per-step overrides: utterance, goal, instruction, program
+[language.openai]            # needed when any step uses openai
+base_url = "http://127.0.0.1:11434/v1"
+model = "qwen2.5vl:7b"
+api_key_env = "OPENAI_API_KEY"   # the variable's name, never the key
+timeout_s = 30
+max_retries = 2
+temperature = 0.0
+max_tokens = 512
+images = true                # false for text-only models: paths go as text only
+[[agent]]
+id = "car_1"
+start = "1"                  # a place name or [x, y, theta]
+goal = "8"
+"#,
+            "demo.toml",
+            &configs(),
+        )
+        .unwrap();
+        assert_eq!(f.name, "demo");
+        assert_eq!(
+            f.agents[0].goal_place(&f.map).map(|p| p.kind),
+            Some(crate::map::PlaceKind::Exit)
+        );
+        assert_eq!(
+            f.language.openai.as_ref().map(|o| o.model.as_str()),
+            Some("qwen2.5vl:7b")
+        );
+    }
+
+    #[test]
     fn world_values_and_overrides() {
         let f = load(
             "fleet = \"x-1\"\nmap = \"maps/parking_lot.toml\"\n[world]\nmax_steps = 9\ntrigger_radius = 500.5\n\

@@ -438,8 +438,8 @@ pub const MAX_EXTENT: f64 = 1e9;
 pub const MAX_OBSTACLES: usize = 4096;
 /// Most places a map may have.
 pub const MAX_PLACES: usize = 4096;
-/// Most vertices one polygon may have.
-pub const MAX_VERTICES: usize = 1024;
+/// Most vertices one polygon may have (validation is cubic in it at worst).
+pub const MAX_VERTICES: usize = 256;
 /// Longest name accepted for an obstacle or place.
 pub const MAX_NAME_LEN: usize = 64;
 
@@ -1413,6 +1413,58 @@ mod tests {
         assert!(map.contains_point(&Point::new(1.0, 1.0)));
         assert!(!map.contains_point(&Point::new(0.0, 1.0)));
         assert_eq!(map.obstacle("b").unwrap().area(), 5000.0);
+    }
+
+    #[test]
+    fn design_example_loads() {
+        // The map of DESIGN.md §12, verbatim.
+        let map = Map::from_toml_str(
+            r#"
+name = "parking_lot"
+width = 4000                 # map units
+height = 3000
+units_per_meter = 100
+[[obstacle]]
+name = "fence_north"
+kind = "fence"
+rect = [0, 0, 4000, 40]      # x, y (top-left corner), w, h
+[[obstacle]]
+name = "island_1"
+kind = "curb"
+polygon = [[900, 1200], [1500, 1200], [1500, 1300], [900, 1300]]
+[[place]]
+name = "1"
+kind = "parking"             # parking | charging | exit
+pose = [400, 300, 90]        # x, y, theta (degrees)
+"#,
+            "design.toml",
+        )
+        .unwrap();
+        assert_eq!(map.obstacles.len(), 2);
+        assert_eq!(map.places[0].pose, Pose::new(400.0, 300.0, 90.0));
+    }
+
+    #[test]
+    fn too_many_vertices() {
+        let verts: Vec<String> = (0..=MAX_VERTICES)
+            .map(|i| {
+                let a = i as f64 / (MAX_VERTICES + 1) as f64 * std::f64::consts::TAU;
+                format!(
+                    "[{:.3}, {:.3}]",
+                    250.0 + 200.0 * a.cos(),
+                    250.0 + 200.0 * a.sin()
+                )
+            })
+            .collect();
+        let (e, m) = err(&format!(
+            "[[obstacle]]\nname = \"round\"\nkind = \"pillar\"\npolygon = [{}]\n",
+            verts.join(", ")
+        ));
+        assert!(matches!(e, MapError::TooMany { .. }));
+        assert_msg(
+            &m,
+            "maps/t.toml:8: obstacle \"round\": key polygon: too many vertices: 257 (at most 256)",
+        );
     }
 
     #[test]
