@@ -23,7 +23,7 @@ use nalgebra::Vector2;
 pub const MAX_SUBSTEP_TURN_DEG: f64 = 10.0;
 
 /// [`step_separation`] is exact (to [`SEPARATION_TOLERANCE`]) for gaps below this; a larger
-/// gap may be reported as any value at least this large.
+/// gap may be reported as any value at least this large, less [`SEPARATION_TOLERANCE`].
 pub const FAR_GAP: f64 = 1000.0;
 
 /// How far below the true smallest gap [`step_separation`] may report, map units.
@@ -286,7 +286,7 @@ impl World {
 /// the same time, `a0 → a1` and `b0 → b1`, each by the motion model. 0 when they touch or
 /// overlap at any moment of the step.
 ///
-/// At most [`SEPARATION_TOLERANCE`] below the true value for gaps under [`FAR_GAP`]; a larger gap may come back as any value of at least [`FAR_GAP`]. It never
+/// At most [`SEPARATION_TOLERANCE`] below the true value for gaps under [`FAR_GAP`]; a larger gap may come back as any value of at least `FAR_GAP - SEPARATION_TOLERANCE`. It never
 /// reports more than the true gap, so a check against it is safe.
 pub fn step_separation(
     fa: &Footprint,
@@ -330,7 +330,12 @@ pub fn step_separation(
     let mut evaluations = 2usize;
     while let Some((t0, t1, g0, g1)) = stack.pop() {
         let bound = 0.5 * (g0 + g1 - speed * (t1 - t0));
-        if bound >= best - SEPARATION_TOLERANCE || bound >= FAR_GAP {
+        if bound >= best - SEPARATION_TOLERANCE {
+            continue;
+        }
+        if bound >= FAR_GAP {
+            // Far enough not to matter: report the bound, which the true gap is above.
+            best = best.min(bound);
             continue;
         }
         if evaluations >= 512 {

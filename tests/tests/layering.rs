@@ -20,7 +20,7 @@ fn lock_graph() -> BTreeMap<String, Vec<String>> {
                     .filter_map(|v| v.as_str())
                     // "name version" when several versions exist: keep the name.
                     .map(|s| s.split(' ').next().unwrap_or(s).to_string())
-                    .collect()
+                    .collect::<Vec<String>>()
             })
             .unwrap_or_default();
         graph.entry(name).or_insert_with(Vec::new).extend(deps);
