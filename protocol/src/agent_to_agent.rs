@@ -185,8 +185,8 @@ impl Message for SessionMsg {
 /// | `v`, `id`, `seq` | | version, the opener, its sequence number |
 /// | `session` | string | the session id, `derive_session_id(round, step, stamp_ms, members)` |
 /// | `round` | u32 | priority round: raised by one to rotate the turn order (liveness) |
-/// | `members` | [string] | every member including the opener, sorted, unique, 2..=32 |
-/// | `turn_order` | [string] | `turn_order(members, round)`: who speaks when; first = highest priority |
+/// | `members` | array of strings | every member including the opener, sorted, unique, 2..=32 |
+/// | `turn_order` | array of strings | `turn_order(members, round)`: who speaks when; first = highest priority |
 /// | `step` | u64, optional | execution step at which the opener triggered (simulation) |
 /// | `stamp_ms` | u64, optional | opener's clock when it triggered (live robots) |
 /// | `turn_ms` | u64 | deadline of each turn, ms (1..=60000): a member silent that long is skipped |

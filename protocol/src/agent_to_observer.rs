@@ -15,8 +15,8 @@ use crate::id::{AgentId, SessionId};
 /// | `step` | u64, optional | execution step of the decision (simulation) |
 /// | `stamp_ms` | u64, optional | agent's clock, ms (live robots) |
 /// | `session` | string or null | the negotiation session; null for a decision on a human instruction alone |
-/// | `utterances` | [[`HeardUtterance`]] | what was said, in turn order |
-/// | `inferred_goals` | [[`InferredGoal`]] | the agent's guesses of its peers' goals |
+/// | `utterances` | array of [`HeardUtterance`] | what was said, in turn order |
+/// | `inferred_goals` | array of [`InferredGoal`] | the agent's guesses of its peers' goals |
 /// | `instruction` | string | the instruction the agent derived for itself |
 /// | `program` | string | the DSL program as the synthesizer wrote it |
 /// | `backend` | [`Backends`] | which backend wrote each step, and why any fell back |
