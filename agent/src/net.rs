@@ -1,0 +1,392 @@
+//! The agent's Zenoh wiring: one session, its liveliness token, and the subscriptions that
+//! turn fleet traffic into [`Inbound`] events.
+//!
+//! Everything that arrives is hostile until decoded: a message that is oversized, does not
+//! decode, carries an unknown version, breaks a protocol rule, or whose sender id does not
+//! match the key it came on is dropped, counted in [`DropCounters`] and logged. Nothing a
+//! message contains can stop the agent: decoding happens in Zenoh's callback and only
+//! well-formed values reach the agent's loop.
+
+use crate::body::SimInput;
+use cape_protocol::{
+    decode, encode, keys, parse_key, AgentId, Decision, DecodeError, FleetId, Instruction, Key,
+    KeyKind, SessionMsg, Tick, VehicleState,
+};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use tokio::sync::mpsc;
+use zenoh::sample::SampleKind;
+
+/// How many inbound events may wait for the agent's loop before new ones are dropped.
+pub const INBOUND_CAPACITY: usize = 4096;
+
+/// A well-formed event from the fleet.
+#[derive(Debug, Clone)]
+pub enum Inbound {
+    /// A peer's pose.
+    Pose(cape_protocol::Pose),
+    /// A peer's liveliness token appeared.
+    Alive(AgentId),
+    /// A peer's liveliness token went away.
+    Lost(AgentId),
+    /// A negotiation session message.
+    Session(SessionMsg),
+    /// An instruction from a person or an operator to this agent.
+    Say(Instruction),
+}
+
+/// Counts of dropped inbound messages, by reason. Shared with the callbacks.
+#[derive(Debug, Default)]
+pub struct DropCounters {
+    /// Bigger than the size limit.
+    pub oversized: AtomicU64,
+    /// Not valid JSON for the message type.
+    pub malformed: AtomicU64,
+    /// A protocol version this agent does not speak.
+    pub unknown_version: AtomicU64,
+    /// Sender id does not match the key's id.
+    pub spoofed: AtomicU64,
+    /// Well-formed JSON that breaks a protocol rule.
+    pub invalid: AtomicU64,
+    /// On a key of the fleet this agent does not expect.
+    pub unexpected_key: AtomicU64,
+    /// Dropped because the agent's loop was too far behind.
+    pub overflow: AtomicU64,
+}
+
+/// A copy of [`DropCounters`] at one moment.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct DropCounts {
+    /// Bigger than the size limit.
+    pub oversized: u64,
+    /// Not valid JSON for the message type.
+    pub malformed: u64,
+    /// A protocol version this agent does not speak.
+    pub unknown_version: u64,
+    /// Sender id does not match the key's id.
+    pub spoofed: u64,
+    /// Well-formed JSON that breaks a protocol rule.
+    pub invalid: u64,
+    /// On a key of the fleet this agent does not expect.
+    pub unexpected_key: u64,
+    /// Dropped because the agent's loop was too far behind.
+    pub overflow: u64,
+}
+
+impl DropCounts {
+    /// Every drop, whatever the reason.
+    pub fn total(&self) -> u64 {
+        self.oversized
+            + self.malformed
+            + self.unknown_version
+            + self.spoofed
+            + self.invalid
+            + self.unexpected_key
+            + self.overflow
+    }
+}
+
+impl DropCounters {
+    /// The counts now.
+    pub fn snapshot(&self) -> DropCounts {
+        let r = |c: &AtomicU64| c.load(Ordering::Relaxed);
+        DropCounts {
+            oversized: r(&self.oversized),
+            malformed: r(&self.malformed),
+            unknown_version: r(&self.unknown_version),
+            spoofed: r(&self.spoofed),
+            invalid: r(&self.invalid),
+            unexpected_key: r(&self.unexpected_key),
+            overflow: r(&self.overflow),
+        }
+    }
+
+    fn count(&self, key: &str, err: &DecodeError) {
+        let counter = match err {
+            DecodeError::Oversized { .. } => &self.oversized,
+            DecodeError::Malformed(_) => &self.malformed,
+            DecodeError::UnknownVersion(_) => &self.unknown_version,
+            DecodeError::SpoofedSender { .. } => &self.spoofed,
+            _ => &self.invalid,
+        };
+        let n = counter.fetch_add(1, Ordering::Relaxed) + 1;
+        // The first few of each kind are warnings; a flood goes to debug so it cannot drown
+        // the log.
+        if n <= 5 {
+            tracing::warn!(%key, error = %err, "dropped a message");
+        } else {
+            tracing::debug!(%key, error = %err, "dropped a message");
+        }
+    }
+}
+
+/// Why the network side could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum NetError {
+    /// Zenoh refused to open a session or declare something; the message says what.
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+}
+
+fn zerr(e: impl std::fmt::Display) -> NetError {
+    NetError::Zenoh(e.to_string())
+}
+
+/// The agent's Zenoh presence. Dropping it undeclares everything; [`Link::close`] also
+/// closes the session.
+pub struct Link {
+    session: zenoh::Session,
+    fleet: FleetId,
+    me: AgentId,
+    _token: zenoh::liveliness::LivelinessToken,
+    _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    pose_pub: zenoh::pubsub::Publisher<'static>,
+    log_pub: zenoh::pubsub::Publisher<'static>,
+    drops: Arc<DropCounters>,
+}
+
+impl Link {
+    /// Opens a session with `config`, declares this agent's liveliness token and subscribes
+    /// to the fleet's poses, liveliness, sessions and this agent's `say` key. Events go to
+    /// `tx`.
+    pub async fn open(
+        config: zenoh::Config,
+        fleet: FleetId,
+        me: AgentId,
+        tx: mpsc::Sender<Inbound>,
+    ) -> Result<Link, NetError> {
+        let session = zenoh::open(config).await.map_err(zerr)?;
+        Link::with_session(session, fleet, me, tx).await
+    }
+
+    /// As [`Link::open`], on a session the caller opened.
+    pub async fn with_session(
+        session: zenoh::Session,
+        fleet: FleetId,
+        me: AgentId,
+        tx: mpsc::Sender<Inbound>,
+    ) -> Result<Link, NetError> {
+        let drops = Arc::new(DropCounters::default());
+        let mut subscribers = Vec::new();
+
+        // Peers' poses.
+        let (f, m, t, d) = (fleet.clone(), me.clone(), tx.clone(), drops.clone());
+        subscribers.push(
+            session
+                .declare_subscriber(KeyKind::AgentPose.subscription(&fleet))
+                .callback(move |sample| {
+                    let key = sample.key_expr().as_str();
+                    let Some(Key::AgentPose(id)) = parse_key(&f, key) else {
+                        d.unexpected_key.fetch_add(1, Ordering::Relaxed);
+                        return;
+                    };
+                    if id == m {
+                        return;
+                    }
+                    let bytes = sample.payload().to_bytes();
+                    match decode::<cape_protocol::Pose>(&bytes, Some(id.as_str())) {
+                        Ok(p) => deliver(&t, &d, Inbound::Pose(p)),
+                        Err(e) => d.count(key, &e),
+                    }
+                })
+                .await
+                .map_err(zerr)?,
+        );
+
+        // Negotiation sessions.
+        let (f, t, d) = (fleet.clone(), tx.clone(), drops.clone());
+        subscribers.push(
+            session
+                .declare_subscriber(KeyKind::Session.subscription(&fleet))
+                .callback(move |sample| {
+                    let key = sample.key_expr().as_str();
+                    let Some(Key::Session(sid)) = parse_key(&f, key) else {
+                        d.unexpected_key.fetch_add(1, Ordering::Relaxed);
+                        return;
+                    };
+                    let bytes = sample.payload().to_bytes();
+                    match decode::<SessionMsg>(&bytes, Some(sid.as_str())) {
+                        Ok(msg) => deliver(&t, &d, Inbound::Session(msg)),
+                        Err(e) => d.count(key, &e),
+                    }
+                })
+                .await
+                .map_err(zerr)?,
+        );
+
+        // Instructions to me.
+        let (t, d) = (tx.clone(), drops.clone());
+        let say_key = keys::say(&fleet, &me);
+        let me_str = me.to_string();
+        subscribers.push(
+            session
+                .declare_subscriber(say_key)
+                .callback(move |sample| {
+                    let key = sample.key_expr().as_str();
+                    let bytes = sample.payload().to_bytes();
+                    match decode::<Instruction>(&bytes, Some(&me_str)) {
+                        Ok(i) => deliver(&t, &d, Inbound::Say(i)),
+                        Err(e) => d.count(key, &e),
+                    }
+                })
+                .await
+                .map_err(zerr)?,
+        );
+
+        let pose_pub = session
+            .declare_publisher(keys::pose(&fleet, &me))
+            .await
+            .map_err(zerr)?;
+        let log_pub = session
+            .declare_publisher(keys::log(&fleet, &me))
+            .await
+            .map_err(zerr)?;
+
+        // Liveliness last: once others see the token, this agent is listening.
+        let (f, m, t, d) = (fleet.clone(), me.clone(), tx.clone(), drops.clone());
+        subscribers.push(
+            session
+                .liveliness()
+                .declare_subscriber(KeyKind::AgentAlive.subscription(&fleet))
+                .history(true)
+                .callback(move |sample| {
+                    let key = sample.key_expr().as_str();
+                    let Some(Key::AgentAlive(id)) = parse_key(&f, key) else {
+                        d.unexpected_key.fetch_add(1, Ordering::Relaxed);
+                        return;
+                    };
+                    if id == m {
+                        return;
+                    }
+                    let ev = match sample.kind() {
+                        SampleKind::Put => Inbound::Alive(id),
+                        SampleKind::Delete => Inbound::Lost(id),
+                    };
+                    deliver(&t, &d, ev);
+                })
+                .await
+                .map_err(zerr)?,
+        );
+        let token = session
+            .liveliness()
+            .declare_token(keys::alive(&fleet, &me))
+            .await
+            .map_err(zerr)?;
+
+        Ok(Link {
+            session,
+            fleet,
+            me,
+            _token: token,
+            _subscribers: subscribers,
+            pose_pub,
+            log_pub,
+            drops,
+        })
+    }
+
+    /// The Zenoh session (for bodies that need their own keys).
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
+    }
+
+    /// The fleet.
+    pub fn fleet(&self) -> &FleetId {
+        &self.fleet
+    }
+
+    /// The drop counters.
+    pub fn drops(&self) -> &Arc<DropCounters> {
+        &self.drops
+    }
+
+    /// Announces this agent's pose.
+    pub async fn publish_pose(&self, pose: &cape_protocol::Pose) -> Result<(), NetError> {
+        self.pose_pub.put(encode(pose)).await.map_err(zerr)
+    }
+
+    /// Publishes a decision on this agent's log key.
+    pub async fn publish_decision(&self, decision: &Decision) -> Result<(), NetError> {
+        self.log_pub.put(encode(decision)).await.map_err(zerr)
+    }
+
+    /// Publishes a session message on its session's key.
+    pub async fn publish_session(&self, msg: &SessionMsg) -> Result<(), NetError> {
+        let key = keys::session(&self.fleet, msg.session());
+        self.session.put(key, encode(msg)).await.map_err(zerr)
+    }
+
+    /// Subscribes to the simulator's clock and this vehicle's true state, and declares the
+    /// command publisher: the wiring of a [`crate::body::SimBody`].
+    pub async fn sim_wiring(
+        &mut self,
+    ) -> Result<(mpsc::Receiver<SimInput>, zenoh::pubsub::Publisher<'static>), NetError> {
+        let (tx, rx) = mpsc::channel(INBOUND_CAPACITY);
+        let d = self.drops.clone();
+        let t = tx.clone();
+        self._subscribers.push(
+            self.session
+                .declare_subscriber(keys::sim_clock(&self.fleet))
+                .callback(move |sample| {
+                    let key = sample.key_expr().as_str();
+                    let bytes = sample.payload().to_bytes();
+                    match decode::<Tick>(&bytes, None) {
+                        Ok(tick) => {
+                            if t.try_send(SimInput::Tick(tick)).is_err() {
+                                d.overflow.fetch_add(1, Ordering::Relaxed);
+                            }
+                        }
+                        Err(e) => d.count(key, &e),
+                    }
+                })
+                .await
+                .map_err(zerr)?,
+        );
+        let d = self.drops.clone();
+        let me = self.me.to_string();
+        self._subscribers.push(
+            self.session
+                .declare_subscriber(keys::sim_state(&self.fleet, &self.me))
+                .callback(move |sample| {
+                    let key = sample.key_expr().as_str();
+                    let bytes = sample.payload().to_bytes();
+                    match decode::<VehicleState>(&bytes, Some(&me)) {
+                        Ok(s) => {
+                            if tx.try_send(SimInput::State(s)).is_err() {
+                                d.overflow.fetch_add(1, Ordering::Relaxed);
+                            }
+                        }
+                        Err(e) => d.count(key, &e),
+                    }
+                })
+                .await
+                .map_err(zerr)?,
+        );
+        let cmd = self
+            .session
+            .declare_publisher(keys::sim_cmd(&self.fleet, &self.me))
+            .await
+            .map_err(zerr)?;
+        Ok((rx, cmd))
+    }
+
+    /// Closes the session (undeclaring the liveliness token first, so peers see this agent
+    /// go at once).
+    pub async fn close(self) {
+        let Link {
+            session, _token, ..
+        } = self;
+        if let Err(e) = _token.undeclare().await {
+            tracing::debug!(error = %e, "undeclaring the liveliness token");
+        }
+        if let Err(e) = session.close().await {
+            tracing::debug!(error = %e, "closing the Zenoh session");
+        }
+    }
+}
+
+fn deliver(tx: &mpsc::Sender<Inbound>, drops: &DropCounters, ev: Inbound) {
+    if tx.try_send(ev).is_err() {
+        drops.overflow.fetch_add(1, Ordering::Relaxed);
+    }
+}
