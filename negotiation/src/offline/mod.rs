@@ -1,3 +1,481 @@
-//! The offline language backend (WIP).
+//! The offline language backend: embedded, deterministic, the default (design §7).
+//!
+//! - [`utterance`]: the controlled English it speaks, and [`parse_utterance`], which reads
+//!   cues (destination, direction, intent) out of anyone's text.
+//! - [`goals`]: goal inference by inverse planning over the map's places on the grid
+//!   cost-to-go of [`cape_planner::costmap`], combined with the cues.
+//! - [`instruction`]: the rule that breaks symmetry identically on every member (the
+//!   [`GlobalPlan`]), the instruction text, and [`parse_instruction`] for any backend's
+//!   instruction.
+//! - [`condition`]: peer predictions conditioned on what the peers said (§7.8).
+//! - [`timeline`]: timelines and their step-by-step separation.
+//! - [`synth`]: the DSL program synthesizer.
+//!
+//! # What every member computes the same way
+//! The instruction rule must give every member the same plan, so the offline backend builds
+//! it only from what all members share: the member list in turn order, the utterances, the
+//! members' announced poses and pose histories, and the map. In particular it infers *every*
+//! member's goal, its own included, from those (never from its private goal), routes each
+//! member along the grid cost-to-go towards that goal for [`OfflineConfig::route_horizon`]
+//! steps, and calls two members in each other's way when those coarse routes come within
+//! `width + separation + 2 × safety_margin` of each other. The goal step's answers
+//! ([`InstructionContext::inferred`], possibly from another backend) are for the planner's
+//! predictions, not for this rule.
+//!
+//! # Invariants
+//! Deterministic (same context, same output, on every machine), no I/O, no clock, no
+//! randomness; total: hostile utterance text, empty member lists, non-finite poses or a map
+//! without places give an answer or a [`BackendError`], never a panic. Cost maps are cached
+//! per map and vehicle inside the backend (behind a mutex, so it is `Send + Sync`).
+
+pub mod condition;
 pub mod goals;
+pub mod instruction;
+pub mod synth;
+pub mod timeline;
 pub mod utterance;
+
+pub use condition::{condition_prediction, condition_predictions};
+pub use goals::{infer_goal, GoalEstimate, GoalParams};
+pub use instruction::{
+    derive_plan, instruction_text, parse_instruction, GlobalPlan, InstructionCues,
+};
+pub use synth::{synthesize, SynthParams, Synthesis};
+pub use utterance::{parse_utterance, Intent, Side, UtteranceCues};
+
+use crate::backend::{
+    BackendError, Goal, GoalContext, InferredGoal, InstructionContext, LanguageBackend,
+    ProgramContext, Situation, Step, UtteranceContext,
+};
+use cape_planner::collision::World;
+use cape_planner::costmap::CostMap;
+use cape_planner::geom::{Point, Pose, VehicleParams};
+use cape_planner::map::{Map, Place};
+use serde::{Deserialize, Serialize};
+use std::sync::{Arc, Mutex};
+use utterance::{compose_utterance, direction_phrase, Proposal};
+
+/// The offline backend's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OfflineConfig {
+    /// Name the destination spot in utterances ("parking spot 3"); false says only its kind
+    /// ("a parking spot"), as in the paper's setting.
+    pub name_spots: bool,
+    /// Goal inference weights.
+    pub goals: GoalParams,
+    /// Synthesizer knobs.
+    pub synth: SynthParams,
+    /// Steps of each member's coarse route used to decide who is in whose way.
+    pub route_horizon: usize,
+}
+
+impl Default for OfflineConfig {
+    fn default() -> Self {
+        OfflineConfig {
+            name_spots: true,
+            goals: GoalParams::default(),
+            synth: SynthParams::default(),
+            route_horizon: 12,
+        }
+    }
+}
+
+/// The embedded deterministic backend. Cheap to create; keeps a cache of cost maps.
+#[derive(Debug, Default)]
+pub struct OfflineBackend {
+    config: OfflineConfig,
+    cache: Mutex<Vec<(Map, VehicleParams, Arc<CostMap>)>>,
+}
+
+/// How many cost maps the cache keeps.
+const CACHE_SIZE: usize = 4;
+
+impl OfflineBackend {
+    /// A backend with the default settings.
+    pub fn new() -> OfflineBackend {
+        OfflineBackend::default()
+    }
+
+    /// A backend with these settings.
+    pub fn with_config(config: OfflineConfig) -> OfflineBackend {
+        OfflineBackend {
+            config,
+            cache: Mutex::new(vec![]),
+        }
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &OfflineConfig {
+        &self.config
+    }
+
+    /// The cost map of `world` (computed on first use, then cached).
+    pub fn costmap(&self, world: &World) -> Arc<CostMap> {
+        let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((_, _, cm)) = cache
+            .iter()
+            .find(|(m, v, _)| m == world.map() && v == world.vehicle())
+        {
+            return Arc::clone(cm);
+        }
+        let cm = Arc::new(CostMap::new(world.map(), world.vehicle()));
+        if cache.len() >= CACHE_SIZE {
+            cache.remove(0);
+        }
+        cache.push((world.map().clone(), *world.vehicle(), Arc::clone(&cm)));
+        cm
+    }
+
+    /// The cues of every member's latest utterance, in member order.
+    fn member_cues(situation: &Situation<'_>) -> Vec<(String, UtteranceCues)> {
+        members(situation)
+            .into_iter()
+            .filter_map(|m| situation.last_said_by(&m).map(|t| (m, parse_utterance(t))))
+            .collect()
+    }
+
+    /// The poses of every member but `id` (for the occupied-place prior).
+    fn other_member_poses(situation: &Situation<'_>, id: &str) -> Vec<Pose> {
+        members(situation)
+            .iter()
+            .filter(|m| *m != id)
+            .filter_map(|m| situation.pose_of(m))
+            .collect()
+    }
+
+    /// Goal inference for `id` from shared data only.
+    fn estimate(&self, situation: &Situation<'_>, cm: &CostMap, id: &str) -> Option<GoalEstimate> {
+        let track = situation.track_of(id)?;
+        let cues = situation.last_said_by(id).map(parse_utterance);
+        let others = Self::other_member_poses(situation, id);
+        Some(infer_goal(
+            situation.map(),
+            cm,
+            &track,
+            cues.as_ref(),
+            &others,
+            &self.config.goals,
+        ))
+    }
+
+    /// A coarse route of `id` from shared data: towards its inferred goal along the cost
+    /// map, one point per `max_step`, `route_horizon` steps.
+    fn shared_route(&self, situation: &Situation<'_>, cm: &CostMap, id: &str) -> Vec<Point> {
+        let Some(pose) = situation.pose_of(id).filter(Pose::is_finite) else {
+            return vec![];
+        };
+        let est = self.estimate(situation, cm, id);
+        let route = match est {
+            Some(e) if !e.staying => e
+                .best()
+                .and_then(|(i, _)| cm.route_to_place(i, &pose.point())),
+            _ => None,
+        };
+        let route = route.unwrap_or_else(|| vec![pose.point()]);
+        resample_points(
+            &route,
+            situation.world.vehicle().max_step,
+            self.config.route_horizon,
+        )
+    }
+
+    /// The plan every member derives from the shared data of `situation` (see the module
+    /// docs): the same on every member given the same member list, utterances and poses.
+    pub fn plan(&self, situation: &Situation<'_>) -> GlobalPlan {
+        let cm = self.costmap(situation.world);
+        let members = members(situation);
+        let cues = Self::member_cues(situation);
+        let routes: Vec<(String, Vec<Point>)> = members
+            .iter()
+            .map(|m| (m.clone(), self.shared_route(situation, &cm, m)))
+            .collect();
+        let threshold = conflict_threshold(situation.world.vehicle());
+        let route_of = |id: &str| {
+            routes
+                .iter()
+                .find(|(m, _)| m == id)
+                .map(|(_, r)| r.as_slice())
+        };
+        derive_plan(&members, &cues, |a, b| match (route_of(a), route_of(b)) {
+            (Some(ra), Some(rb)) => instruction::routes_conflict(ra, rb, threshold),
+            _ => false,
+        })
+    }
+
+    /// The synthesis behind [`LanguageBackend::program`], with its conditioned predictions
+    /// (give those to the verifier), timeline and notes.
+    pub fn synthesize(&self, ctx: &ProgramContext<'_>) -> Synthesis {
+        let s = &ctx.situation;
+        let plan = self.plan(s);
+        let names = members(s);
+        let cues = parse_instruction(&ctx.instruction, &s.me, &names);
+        synthesize(
+            &s.me,
+            &cues,
+            Some(&plan),
+            &ctx.candidates,
+            &ctx.predicted,
+            s.world,
+            &self.config.synth,
+        )
+    }
+}
+
+/// The session's members in turn order, deduplicated, me included (appended when missing).
+fn members(situation: &Situation<'_>) -> Vec<String> {
+    let mut out: Vec<String> = vec![];
+    for m in &situation.members {
+        if !out.contains(m) {
+            out.push(m.clone());
+        }
+    }
+    if !out.contains(&situation.me) {
+        out.push(situation.me.clone());
+    }
+    out
+}
+
+/// Two coarse routes closer than this are in each other's way.
+fn conflict_threshold(v: &VehicleParams) -> f64 {
+    v.footprint.width + v.separation + 2.0 * v.safety_margin
+}
+
+/// Points along a polyline every `step` map units, at most `horizon` steps, starting at its
+/// first point.
+fn resample_points(points: &[Point], step: f64, horizon: usize) -> Vec<Point> {
+    let Some(first) = points.first() else {
+        return vec![];
+    };
+    let step = if step.is_finite() && step > 0.0 {
+        step
+    } else {
+        150.0
+    };
+    let mut out = vec![*first];
+    let mut need = step;
+    for w in points.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let seg = (b - a).norm();
+        if !seg.is_finite() {
+            break;
+        }
+        let mut at = 0.0;
+        while seg - at >= need {
+            at += need;
+            out.push(a + (b - a) * (at / seg));
+            need = step;
+            if out.len() > horizon {
+                return out;
+            }
+        }
+        need -= seg - at;
+    }
+    if let Some(last) = points.last() {
+        if out.len() <= horizon && out.last() != Some(last) {
+            out.push(*last);
+        }
+    }
+    out
+}
+
+/// The place a goal refers to: by name, else a place within 50 map units of its pose.
+fn goal_place<'m>(map: &'m Map, goal: &Goal) -> Option<&'m Place> {
+    goal.place
+        .as_deref()
+        .and_then(|n| map.place(n))
+        .or_else(|| {
+            map.places
+                .iter()
+                .find(|p| p.pose.distance(&goal.pose) < 50.0)
+        })
+}
+
+fn invalid(step: Step, reason: &str) -> BackendError {
+    BackendError::InvalidContext {
+        step,
+        reason: reason.to_string(),
+    }
+}
+
+impl LanguageBackend for OfflineBackend {
+    fn name(&self) -> &str {
+        "offline"
+    }
+
+    fn utterance(&self, ctx: &UtteranceContext<'_>) -> Result<String, BackendError> {
+        let s = &ctx.situation;
+        if !s.my_pose.is_finite() {
+            return Err(invalid(Step::Utterance, "my_pose is not finite"));
+        }
+        let cm = self.costmap(s.world);
+        let v = s.world.vehicle();
+        let place = s.my_goal.as_ref().and_then(|g| goal_place(s.map(), g));
+        // My own route: my plan if I have one, else the cost map towards my goal.
+        let my_route: Vec<Point> = match (&ctx.my_path, &s.my_goal) {
+            (Some(p), _) if !p.is_empty() => {
+                let pts: Vec<Point> = p
+                    .iter()
+                    .filter(|q| q.is_finite())
+                    .map(|q| q.point())
+                    .collect();
+                resample_points(&pts, v.max_step, self.config.route_horizon)
+            }
+            (_, Some(goal)) if goal.pose.is_finite() => {
+                let field = match place.and_then(|pl| cm.place_index(&pl.name)) {
+                    Some(i) => cm.route_to_place(i, &s.my_pose.point()),
+                    None => cm
+                        .field_to(goal.pose.point(), 0.5 * v.footprint.length)
+                        .route(cm.grid(), &s.my_pose.point()),
+                };
+                let pts = field.unwrap_or_else(|| vec![s.my_pose.point()]);
+                resample_points(&pts, v.max_step, self.config.route_horizon)
+            }
+            _ => vec![s.my_pose.point()],
+        };
+        // Who has said what so far, and who is in my way.
+        let members = members(s);
+        let cues = Self::member_cues(s);
+        let order = instruction::go_order(&members, &cues);
+        let threshold = conflict_threshold(v);
+        let my_rank = order.iter().position(|m| *m == s.me).unwrap_or(order.len());
+        let mut in_way_before = vec![];
+        let mut in_way = vec![];
+        for (rank, m) in order.iter().enumerate() {
+            if *m == s.me {
+                continue;
+            }
+            let r = self.shared_route(s, &cm, m);
+            if instruction::routes_conflict(&my_route, &r, threshold) {
+                in_way.push(m.clone());
+                if rank < my_rank {
+                    in_way_before.push(m.clone());
+                }
+            }
+        }
+        let proposal = if s.my_goal.is_none() {
+            Proposal::Yield(vec![])
+        } else if !in_way_before.is_empty() {
+            Proposal::Yield(in_way_before)
+        } else if !in_way.is_empty() {
+            Proposal::GoFirst
+        } else {
+            Proposal::CarryOn
+        };
+        // Keep right when I go first past someone coming the other way.
+        let lateral = match (&proposal, my_route.get(1)) {
+            (Proposal::GoFirst, Some(next)) => {
+                let mine = *next - s.my_pose.point();
+                let head_on = in_way.iter().any(|m| {
+                    let r = self.shared_route(s, &cm, m);
+                    match (r.first(), r.get(1)) {
+                        (Some(a), Some(b)) => {
+                            let theirs = b - a;
+                            let toward = a - s.my_pose.point();
+                            mine.dot(&theirs) < -0.7 * mine.norm() * theirs.norm()
+                                && mine.dot(&toward) > 0.0
+                        }
+                        _ => false,
+                    }
+                });
+                head_on.then_some(Side::Right)
+            }
+            _ => None,
+        };
+        let text = match (place, &s.my_goal) {
+            (None, Some(goal)) if goal.pose.is_finite() => {
+                // A goal that is not a named place: direction only.
+                let mut t = compose_utterance(None, &s.my_pose, &proposal, lateral, false);
+                let dir =
+                    direction_phrase(goal.pose.x - s.my_pose.x, goal.pose.y - s.my_pose.y, 100.0)
+                        .unwrap_or("nearby");
+                t = t.replacen(
+                    "Staying where I am.",
+                    &format!("Heading to a point {dir}."),
+                    1,
+                );
+                t
+            }
+            _ => compose_utterance(
+                place,
+                &s.my_pose,
+                &proposal,
+                lateral,
+                self.config.name_spots,
+            ),
+        };
+        Ok(text)
+    }
+
+    fn infer_goals(&self, ctx: &GoalContext<'_>) -> Result<Vec<InferredGoal>, BackendError> {
+        let s = &ctx.situation;
+        let cm = self.costmap(s.world);
+        let member_peers: Vec<&str> = s
+            .peers
+            .iter()
+            .map(|p| p.id.as_str())
+            .filter(|id| s.members.iter().any(|m| m == id))
+            .collect();
+        let targets: Vec<&str> = if member_peers.is_empty() {
+            s.peers.iter().map(|p| p.id.as_str()).collect()
+        } else {
+            member_peers
+        };
+        let mut out = vec![];
+        for id in targets {
+            if id == s.me {
+                continue;
+            }
+            let Some(track) = s.track_of(id) else {
+                continue;
+            };
+            let cues = s.last_said_by(id).map(parse_utterance);
+            let mut others: Vec<Pose> = vec![s.my_pose];
+            others.extend(s.peers.iter().filter(|p| p.id != id).map(|p| p.pose));
+            let est = infer_goal(
+                s.map(),
+                &cm,
+                &track,
+                cues.as_ref(),
+                &others,
+                &self.config.goals,
+            );
+            let ranking: Vec<(String, f64)> = est
+                .ranking
+                .iter()
+                .take(5)
+                .filter_map(|(i, p)| s.map().places.get(*i).map(|pl| (pl.name.clone(), *p)))
+                .collect();
+            let goal = if est.staying {
+                None
+            } else {
+                est.best()
+                    .and_then(|(i, _)| s.map().places.get(i))
+                    .map(|pl| Goal {
+                        pose: pl.pose,
+                        place: Some(pl.name.clone()),
+                    })
+            };
+            let confidence = if est.staying {
+                1.0
+            } else {
+                est.best().map(|b| b.1).unwrap_or(0.0)
+            };
+            out.push(InferredGoal {
+                agent: id.to_string(),
+                goal,
+                confidence,
+                ranking,
+            });
+        }
+        Ok(out)
+    }
+
+    fn instruction(&self, ctx: &InstructionContext<'_>) -> Result<String, BackendError> {
+        let plan = self.plan(&ctx.situation);
+        Ok(instruction_text(&plan, &ctx.situation.me))
+    }
+
+    fn program(&self, ctx: &ProgramContext<'_>) -> Result<String, BackendError> {
+        Ok(self.synthesize(ctx).text)
+    }
+}
