@@ -7,9 +7,10 @@
 //! 2. *Waits*: against the peers I must give way to (those before me in the go order, those
 //!    the instruction names, everyone if it says "wait" without names), the first step
 //!    where my timeline comes closer than `separation` to one of theirs is found, and a
-//!    `wait(step, t)` is placed at a waypoint before it (the latest one that works, searching
-//!    back a few waypoints) with the smallest `t` that clears the conflict; repeated for the
-//!    next conflict, up to [`SynthParams::max_wait_lines`] lines.
+//!    `wait(step, t)` is placed at a waypoint before it with the smallest `t` that clears the
+//!    conflict (the latest such waypoint among the few just before it; further back, down to
+//!    the start, only when none of those clears it, e.g. before a one-lane aisle); repeated
+//!    for the next conflict, up to [`SynthParams::max_wait_lines`] lines.
 //! 3. *Lateral edits*: when the instruction says keep left or right, the waypoints where a
 //!    peer is near are moved sideways (`modify_translation`) by the largest of
 //!    [`SynthParams::lateral_offsets`] that keeps the path clear of obstacles and does not
@@ -41,7 +42,8 @@ pub struct SynthParams {
     pub max_wait: usize,
     /// The most `wait` lines in a program.
     pub max_wait_lines: usize,
-    /// How many waypoints before a conflict a wait may be placed.
+    /// How many waypoints before a conflict a wait is looked for first (further back only
+    /// when none of those clears it).
     pub search_back: usize,
     /// Sideways offsets tried for keep-left/right, map units, largest first.
     pub lateral_offsets: Vec<f64>,
@@ -420,8 +422,14 @@ fn resolve_waits(
         let o = waypoint_at(&idx, first.saturating_sub(1)).min(last.saturating_sub(1));
         let lo = o.saturating_sub(params.search_back);
         // (conflicts, t, reverse s) — fewest conflicts, then shortest wait, then latest.
+        // The window just before the conflict first; further back only when nothing there
+        // clears it (e.g. the conflict is inside a one-lane aisle: wait before entering).
         let mut best: Option<(usize, usize, usize)> = None;
-        for s in (lo..=o).rev() {
+        let window = (lo..=o).rev().chain((0..lo).rev());
+        for s in window {
+            if s < lo && best.is_some_and(|(c, _, _)| c == 0) {
+                break;
+            }
             let t_cap = match best {
                 Some((0, t, _)) => t.saturating_sub(1),
                 _ => cap,

@@ -149,3 +149,140 @@ pub fn resample(points: &[Point], step: f64, initial_theta: f64) -> Vec<Pose> {
     }
     out
 }
+
+/// A straight run of waypoints from `a` to `b`, `step` apart (the last one exactly at `b`),
+/// each facing the direction of travel; joined runs make a polyline path.
+pub fn polyline(points: &[(f64, f64)], step: f64) -> Vec<Pose> {
+    let pts: Vec<Point> = points.iter().map(|(x, y)| Point::new(*x, *y)).collect();
+    let theta = match (pts.first(), pts.get(1)) {
+        (Some(a), Some(b)) => (b.y - a.y).atan2(b.x - a.x).to_degrees(),
+        _ => 0.0,
+    };
+    let mut out = vec![];
+    for (k, w) in pts.windows(2).enumerate() {
+        let (a, b) = (w[0], w[1]);
+        let th = (b.y - a.y).atan2(b.x - a.x).to_degrees();
+        let n = ((b - a).norm() / step).ceil().max(1.0) as usize;
+        if k == 0 {
+            out.push(Pose::new(a.x, a.y, theta));
+        }
+        for i in 1..=n {
+            let p = a + (b - a) * (i as f64 / n as f64);
+            out.push(Pose::new(p.x, p.y, th));
+        }
+    }
+    out
+}
+
+/// A map `width` × `height` with the given rectangles as curbs and the given places.
+pub fn open_map(
+    width: f64,
+    height: f64,
+    rects: &[(&str, [f64; 4])],
+    places: &[(&str, PlaceKind, [f64; 3])],
+) -> Map {
+    Map {
+        name: "test".to_string(),
+        width,
+        height,
+        units_per_meter: 100.0,
+        obstacles: rects
+            .iter()
+            .map(|(n, [x, y, w, h])| obstacle(n, ObstacleKind::Curb, rect(*x, *y, *w, *h)))
+            .collect(),
+        places: places
+            .iter()
+            .map(|(n, k, [x, y, t])| place(n, *k, *x, *y, *t))
+            .collect(),
+    }
+}
+
+/// A DSL program read independently of the synthesizer: the selected index, the waits and
+/// the translations. Only the canonical forms the offline synthesizer writes are accepted.
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct Program {
+    pub selected: usize,
+    pub waits: Vec<(usize, usize)>,
+    pub moves: Vec<(usize, f64, f64)>,
+}
+
+pub fn read_program(text: &str, agent: &str) -> Program {
+    let mut p = Program::default();
+    let quoted = format!("\"{agent}\"");
+    for line in text.lines().map(str::trim).filter(|l| !l.is_empty()) {
+        let open = line.find('(').expect("call");
+        let name = &line[..open];
+        let args: Vec<&str> = line[open + 1..line.len() - 1]
+            .split(',')
+            .map(str::trim)
+            .collect();
+        assert_eq!(*args.last().expect("agent"), quoted.as_str(), "{line}");
+        match name {
+            "select_path" => p.selected = args[0].parse().expect("index"),
+            "wait" => p
+                .waits
+                .push((args[0].parse().expect("step"), args[1].parse().expect("t"))),
+            "modify_translation" => p.moves.push((
+                args[0].parse().expect("step"),
+                args[1].parse().expect("dx"),
+                args[2].parse().expect("dy"),
+            )),
+            other => panic!("unexpected operation {other} in {line}"),
+        }
+    }
+    p
+}
+
+/// The timeline of a program on its candidates (DSL §5 semantics: original step indexing,
+/// moved waypoints keep θ, over-long segments next to a moved waypoint split evenly).
+pub fn execute(program: &Program, candidates: &[Vec<Pose>], max_step: f64) -> Vec<Pose> {
+    let mut path = candidates[program.selected].clone();
+    let moved: Vec<usize> = program.moves.iter().map(|m| m.0).collect();
+    for (s, dx, dy) in &program.moves {
+        path[*s].x += dx;
+        path[*s].y += dy;
+    }
+    let mut out = vec![];
+    for k in 0..path.len() {
+        if k > 0 {
+            let (a, b) = (path[k - 1], path[k]);
+            let n = if moved.contains(&k) || moved.contains(&(k - 1)) {
+                ((a.distance(&b) / max_step) - 1e-9).ceil().max(1.0) as usize
+            } else {
+                1
+            };
+            for i in 1..n {
+                out.push(a.lerp(&b, i as f64 / n as f64));
+            }
+        }
+        out.push(path[k]);
+        for (s, t) in &program.waits {
+            if *s == k {
+                for _ in 0..*t {
+                    out.push(path[k]);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The smallest gap between two vehicles executing their timelines together (each staying
+/// at its last pose once done).
+pub fn joint_min_gap(a: &[Pose], b: &[Pose], fp: &cape_planner::geom::Footprint) -> f64 {
+    let n = a.len().max(b.len());
+    let at = |t: &[Pose], k: usize| t[k.min(t.len() - 1)];
+    let mut best = f64::INFINITY;
+    for k in 1..n {
+        let g = cape_planner::collision::step_separation(
+            fp,
+            &at(a, k - 1),
+            &at(a, k),
+            fp,
+            &at(b, k - 1),
+            &at(b, k),
+        );
+        best = best.min(g);
+    }
+    best
+}
