@@ -219,7 +219,20 @@ pub fn parse_instruction(text: &str, me: &str, names: &[String]) -> InstructionC
         .filter(|n| *n != me.to_lowercase() && !n.is_empty())
         .collect();
     let mut out = InstructionCues::default();
+    // Lists of names ("car_1, car_3 and car_4") were cut into clauses: join them back.
+    let mut joined: Vec<Vec<String>> = vec![];
     for c in clauses(&mine) {
+        let continues = joined
+            .last()
+            .and_then(|prev| prev.last())
+            .is_some_and(|t| names.contains(t))
+            && c.first().is_some_and(|t| names.contains(t));
+        match joined.last_mut() {
+            Some(prev) if continues => prev.extend(c),
+            _ => joined.push(c),
+        }
+    }
+    for c in joined {
         let w = |i: usize| c.get(i).map(String::as_str).unwrap_or("");
         let mentioned: Vec<String> = names
             .iter()
@@ -264,11 +277,22 @@ pub fn parse_instruction(text: &str, me: &str, names: &[String]) -> InstructionC
             if negated(&c, hit.at) {
                 continue;
             }
-            // The subject: the nearest name or pronoun before the verb.
+            // The subject: the nearest name (with the names listed right before it) or
+            // pronoun before the verb.
             let mut subject: Option<String> = None;
-            for t in c[..hit.at].iter().rev() {
+            let mut group: Vec<String> = vec![];
+            for (k, t) in c[..hit.at].iter().enumerate().rev() {
                 if names.contains(t) {
                     subject = Some(t.clone());
+                    group.push(t.clone());
+                    for u in c[..k].iter().rev() {
+                        if names.contains(u) {
+                            group.push(u.clone());
+                        } else {
+                            break;
+                        }
+                    }
+                    group.reverse();
                     break;
                 }
                 if matches!(t.as_str(), "you" | "your" | "please") {
@@ -301,13 +325,9 @@ pub fn parse_instruction(text: &str, me: &str, names: &[String]) -> InstructionC
                         push_all(&mut out.wait_for, &objects);
                     }
                 }
-                (Verb::Wait, Some(peer)) => {
-                    if !out.waited_by.contains(&peer) {
-                        out.waited_by.push(peer);
-                    }
-                }
+                (Verb::Wait, Some(_)) => push_all(&mut out.waited_by, &group),
                 (Verb::Go, None) => out.go = true,
-                (Verb::Go, Some(peer)) => push_all(&mut out.wait_for, &[peer]),
+                (Verb::Go, Some(_)) => push_all(&mut out.wait_for, &group),
                 (Verb::Back, None) => out.back_out = true,
                 (Verb::Back, Some(_)) | (Verb::Stay, _) => {}
             }
@@ -435,6 +455,14 @@ mod tests {
         let c = parse_instruction("Go first; car_2 waits for you.", "car_1", &names);
         assert!(c.go && !c.waits());
         assert_eq!(c.waited_by, s(&["car_2"]));
+        let c = parse_instruction("Go first; car_2 and car_3 wait for you.", "car_1", &names);
+        assert_eq!(c.waited_by, s(&["car_2", "car_3"]));
+        let c = parse_instruction(
+            "Wait for car_3, car_1 and car_2 to pass, then go.",
+            "car_4",
+            &s(&["car_1", "car_2", "car_3", "car_4"]),
+        );
+        assert_eq!(c.wait_for, s(&["car_1", "car_2", "car_3"]));
         let c = parse_instruction(
             "Wait for car_1 and car_3 to pass, then go. Keep to your left.",
             "car_2",
