@@ -210,7 +210,7 @@ fn head_on_in_an_aisle_with_one_class_the_yielder_waits() {
         "car_1",
         &i1,
         Some(&plan),
-        &[car_1.clone()],
+        std::slice::from_ref(&car_1),
         &[("car_2".to_string(), only[0].clone())],
         &world,
         &SynthParams::default(),

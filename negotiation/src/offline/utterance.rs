@@ -100,7 +100,7 @@ impl UtteranceCues {
     /// True when the cues name `place` as a destination (case-insensitive).
     pub fn names_place(&self, place: &str) -> bool {
         let p = place.to_lowercase();
-        self.places.iter().any(|n| *n == p)
+        self.places.contains(&p)
     }
 
     /// True when nothing was understood.
@@ -622,8 +622,8 @@ pub fn parse_utterance(text: &str) -> UtteranceCues {
             }
         }
         // Directions (words not used by a lateral intent).
-        for i in 0..c.len() {
-            if consumed[i] {
+        for (i, used) in consumed.iter().enumerate() {
+            if *used {
                 continue;
             }
             let (x, y) = match w(i) {
