@@ -13,31 +13,43 @@
 //! Invariants: deterministic, no I/O, total.
 
 use super::instruction::GlobalPlan;
-use super::timeline::{encounter, hold};
+use super::timeline::{encounter_leaving, ends_at_exit, hold};
 use super::utterance::Intent;
-use cape_planner::geom::{Path, Pose, VehicleParams};
+use cape_planner::collision::World;
+use cape_planner::geom::{Path, Pose};
 
 /// The most steps a peer is predicted to hold.
 pub const MAX_HOLD: usize = 200;
 
 /// The fewest steps `waiter` must hold at its first pose so that following its path after
-/// that keeps at least `vehicle.separation` from every passer's timeline. When no hold
-/// clears them all, the hold with the fewest conflicting steps (the smallest among equals),
-/// at most until every passer's timeline has ended.
-pub fn hold_steps(waiter: &[Pose], passers: &[&[Pose]], vehicle: &VehicleParams) -> usize {
+/// that keeps at least the separation from every passer's timeline (a passer that ends at
+/// an exit leaves the world there). When no hold clears them all, the hold with the fewest
+/// conflicting steps (the smallest among equals), at most until every passer's timeline has
+/// ended.
+pub fn hold_steps(waiter: &[Pose], passers: &[&[Pose]], world: &World) -> usize {
+    let v = world.vehicle();
     let cap = passers
         .iter()
         .map(|p| p.len())
         .max()
         .unwrap_or(0)
         .min(MAX_HOLD);
-    let fp = vehicle.footprint;
+    let fp = v.footprint;
+    let reach = 0.25 * fp.length;
+    let waiter_leaves = ends_at_exit(world.map(), waiter, reach);
+    let leaves: Vec<bool> = passers
+        .iter()
+        .map(|p| ends_at_exit(world.map(), p, reach))
+        .collect();
     let mut best = (usize::MAX, 0usize);
     for n in 0..=cap {
         let tl = hold(waiter, n);
         let conflicts: usize = passers
             .iter()
-            .map(|p| encounter(&tl, &fp, p, &fp, vehicle.separation).conflict_steps)
+            .zip(&leaves)
+            .map(|(p, l)| {
+                encounter_leaving(&tl, waiter_leaves, &fp, p, *l, &fp, v.separation).conflict_steps
+            })
             .sum();
         if conflicts < best.0 {
             best = (conflicts, n);
@@ -56,11 +68,11 @@ pub fn condition_prediction(
     predicted: &[Pose],
     intent: Option<Intent>,
     passers: &[&[Pose]],
-    vehicle: &VehicleParams,
+    world: &World,
 ) -> Path {
     match intent {
         Some(Intent::Yield) | Some(Intent::BackOut) => {
-            hold(predicted, hold_steps(predicted, passers, vehicle))
+            hold(predicted, hold_steps(predicted, passers, world))
         }
         Some(Intent::Stay) => predicted.first().map(|p| vec![*p]).unwrap_or_default(),
         Some(Intent::GoFirst) | None => predicted.to_vec(),
@@ -76,7 +88,7 @@ pub fn condition_predictions(
     me: &str,
     my_timeline: &[Pose],
     predicted: &[(String, Path)],
-    vehicle: &VehicleParams,
+    world: &World,
 ) -> Vec<(String, Path)> {
     let mut done: Vec<(String, Path)> = vec![];
     for m in &plan.order {
@@ -89,7 +101,7 @@ pub fn condition_predictions(
                     if passers.is_empty() {
                         p.clone()
                     } else {
-                        hold(p, hold_steps(p, &passers, vehicle))
+                        hold(p, hold_steps(p, &passers, world))
                     }
                 }
                 None => continue,
@@ -113,7 +125,10 @@ pub fn condition_predictions(
 mod tests {
     use super::*;
     use crate::offline::instruction::derive_plan;
+    use crate::offline::timeline::encounter;
     use crate::offline::utterance::parse_utterance;
+    use cape_planner::geom::VehicleParams;
+    use cape_planner::map::Map;
 
     fn line(x0: f64, y0: f64, dx: f64, dy: f64, n: usize, theta: f64) -> Path {
         (0..n)
@@ -124,22 +139,31 @@ mod tests {
     #[test]
     fn a_yielder_holds_until_the_crossing_is_clear() {
         let v = VehicleParams::default();
+        let map = Map {
+            name: "open".into(),
+            width: 4000.0,
+            height: 3000.0,
+            units_per_meter: 100.0,
+            obstacles: vec![],
+            places: vec![],
+        };
+        let world = World::new(&map, v);
         // car_1 drives east along y = 1000; car_2 drives south across it at x = 2000.
         let c1 = line(800.0, 1000.0, 150.0, 0.0, 17, 0.0);
         let c2 = line(2000.0, 200.0, 0.0, 150.0, 12, 90.0);
-        let n = hold_steps(&c2, &[&c1], &v);
+        let n = hold_steps(&c2, &[&c1], &world);
         assert!(n > 0);
         let fp = v.footprint;
         assert!(encounter(&hold(&c2, n), &fp, &c1, &fp, v.separation).is_clear());
         assert!(!encounter(&hold(&c2, n - 1), &fp, &c1, &fp, v.separation).is_clear());
-        let y = condition_prediction(&c2, Some(Intent::Yield), &[&c1], &v);
+        let y = condition_prediction(&c2, Some(Intent::Yield), &[&c1], &world);
         assert_eq!(y.len(), c2.len() + n);
         assert_eq!(
-            condition_prediction(&c2, Some(Intent::GoFirst), &[&c1], &v),
+            condition_prediction(&c2, Some(Intent::GoFirst), &[&c1], &world),
             c2
         );
         assert_eq!(
-            condition_prediction(&c2, Some(Intent::Stay), &[&c1], &v).len(),
+            condition_prediction(&c2, Some(Intent::Stay), &[&c1], &world).len(),
             1
         );
 
@@ -154,7 +178,7 @@ mod tests {
             "car_1",
             &c1,
             &[("car_2".to_string(), c2.clone())],
-            &v,
+            &world,
         );
         assert_eq!(out[0].1.len(), c2.len() + n);
         // Seen from car_2, car_1 goes first: moving at once.
@@ -163,7 +187,7 @@ mod tests {
             "car_2",
             &c2,
             &[("car_1".to_string(), c1.clone())],
-            &v,
+            &world,
         );
         assert_eq!(out[0].1, c1);
     }

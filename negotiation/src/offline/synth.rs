@@ -28,7 +28,7 @@
 
 use super::condition::condition_predictions;
 use super::instruction::{GlobalPlan, InstructionCues};
-use super::timeline::{apply, encounter, waypoint_at, Encounter};
+use super::timeline::{apply, encounter_leaving, ends_at_exit, waypoint_at, Encounter};
 use super::utterance::Side;
 use cape_planner::collision::World;
 use cape_planner::geom::{Path, Pose};
@@ -165,8 +165,19 @@ fn total(mine: &[Pose], peers: &[&Path], world: &World) -> Encounter {
         first: None,
         min_gap: f64::INFINITY,
     };
+    let reach = 0.25 * v.footprint.length;
+    let mine_leaves = ends_at_exit(world.map(), mine, reach);
     for p in peers {
-        let e = encounter(mine, &v.footprint, p, &v.footprint, v.separation);
+        let leaves = ends_at_exit(world.map(), p, reach);
+        let e = encounter_leaving(
+            mine,
+            mine_leaves,
+            &v.footprint,
+            p,
+            leaves,
+            &v.footprint,
+            v.separation,
+        );
         t.conflict_steps += e.conflict_steps;
         t.min_gap = t.min_gap.min(e.min_gap);
         t.first = match (t.first, e.first) {
@@ -276,12 +287,11 @@ pub fn synthesize(
         dx: *dx,
         dy: *dy,
     }));
-    let v = world.vehicle();
     let unresolved = w
         .predictions
         .iter()
         .filter_map(|(id, p)| {
-            let e = encounter(&w.timeline, &v.footprint, p, &v.footprint, v.separation);
+            let e = total(&w.timeline, &[p], world);
             e.first.map(|step| Unresolved {
                 peer: id.clone(),
                 step,
@@ -328,7 +338,7 @@ fn work_candidate(
 ) -> Worked {
     let v = *world.vehicle();
     let conditioned = |timeline: &[Pose]| match plan {
-        Some(p) => condition_predictions(p, me, timeline, predicted, &v),
+        Some(p) => condition_predictions(p, me, timeline, predicted, world),
         None => predicted.to_vec(),
     };
     let preds = conditioned(cand);

@@ -10,6 +10,7 @@
 
 use cape_planner::collision::step_separation;
 use cape_planner::geom::{steps_needed, Footprint, Path, Pose};
+use cape_planner::map::{Map, PlaceKind};
 use std::collections::BTreeMap;
 
 /// The pose after `k` steps (the last pose once the timeline has ended).
@@ -27,6 +28,16 @@ pub fn hold(path: &[Pose], n: usize) -> Path {
     }
     out.extend_from_slice(path);
     out
+}
+
+/// True when a timeline ends at one of the map's exits (within a quarter of the vehicle
+/// length `reach`): its vehicle then leaves the world when it arrives.
+pub fn ends_at_exit(map: &Map, timeline: &[Pose], reach: f64) -> bool {
+    timeline.last().is_some_and(|last| {
+        map.places
+            .iter()
+            .any(|p| p.kind == PlaceKind::Exit && p.pose.distance(last) <= reach)
+    })
 }
 
 /// How two timelines meet.
@@ -48,11 +59,26 @@ impl Encounter {
 }
 
 /// Compares two timelines step by step, until both have ended (a one-pose pair is compared
-/// standing still). A gap below `separation` is a conflict.
+/// standing still); each vehicle stays at its last pose after its timeline ends. A gap below
+/// `separation` is a conflict.
 pub fn encounter(
     mine: &[Pose],
     fa: &Footprint,
     other: &[Pose],
+    fb: &Footprint,
+    separation: f64,
+) -> Encounter {
+    encounter_leaving(mine, false, fa, other, false, fb, separation)
+}
+
+/// As [`encounter`], but a timeline marked as leaving (its vehicle reaches the exit and
+/// leaves the world, design §3) is not compared after its last step.
+pub fn encounter_leaving(
+    mine: &[Pose],
+    mine_leaves: bool,
+    fa: &Footprint,
+    other: &[Pose],
+    other_leaves: bool,
     fb: &Footprint,
     separation: f64,
 ) -> Encounter {
@@ -82,6 +108,9 @@ pub fn encounter(
         return e;
     }
     for k in 1..=horizon {
+        if (mine_leaves && k >= mine.len()) || (other_leaves && k >= other.len()) {
+            continue;
+        }
         let (Some(a0), Some(a1), Some(b0), Some(b1)) = (
             pose_at(mine, k - 1),
             pose_at(mine, k),

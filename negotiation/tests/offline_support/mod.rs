@@ -270,10 +270,25 @@ pub fn execute(program: &Program, candidates: &[Vec<Pose>], max_step: f64) -> Ve
 /// The smallest gap between two vehicles executing their timelines together (each staying
 /// at its last pose once done).
 pub fn joint_min_gap(a: &[Pose], b: &[Pose], fp: &cape_planner::geom::Footprint) -> f64 {
+    joint_min_gap_leaving(a, false, b, false, fp)
+}
+
+/// As [`joint_min_gap`]; a vehicle marked as leaving is gone once its timeline ends (it
+/// reached the exit).
+pub fn joint_min_gap_leaving(
+    a: &[Pose],
+    a_leaves: bool,
+    b: &[Pose],
+    b_leaves: bool,
+    fp: &cape_planner::geom::Footprint,
+) -> f64 {
     let n = a.len().max(b.len());
     let at = |t: &[Pose], k: usize| t[k.min(t.len() - 1)];
     let mut best = f64::INFINITY;
     for k in 1..n {
+        if (a_leaves && k >= a.len()) || (b_leaves && k >= b.len()) {
+            continue;
+        }
         let g = cape_planner::collision::step_separation(
             fp,
             &at(a, k - 1),

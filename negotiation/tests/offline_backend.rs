@@ -1,0 +1,237 @@
+//! The offline backend end to end through the `LanguageBackend` trait, on the parking lot
+//! fixture: two members take turns speaking, infer each other's goals, derive their
+//! instructions and write programs, each from its own view only; executed together, the
+//! programs keep the separation.
+
+mod offline_support;
+
+use cape_negotiation::backend::{
+    Goal, GoalContext, InstructionContext, LanguageBackend, PeerTrack, ProgramContext, Situation,
+    Spoken, UtteranceContext,
+};
+use cape_negotiation::offline::{parse_instruction, OfflineBackend};
+use cape_planner::collision::World;
+use cape_planner::costmap::CostMap;
+use cape_planner::geom::{Pose, VehicleParams};
+use offline_support::{
+    execute, joint_min_gap_leaving, parking_lot, polyline, read_program, resample,
+};
+
+struct Car {
+    id: &'static str,
+    goal: &'static str,
+    history: Vec<Pose>,
+}
+
+fn situation<'a>(world: &'a World, cars: &[Car], me: usize, said: &[Spoken]) -> Situation<'a> {
+    let map = world.map();
+    let mine = &cars[me];
+    let place = map.place(mine.goal).expect("goal place");
+    Situation {
+        me: mine.id.to_string(),
+        my_pose: *mine.history.last().expect("pose"),
+        my_history: mine.history.clone(),
+        my_goal: Some(Goal {
+            pose: place.pose,
+            place: Some(place.name.clone()),
+        }),
+        peers: cars
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| *i != me)
+            .map(|(_, c)| PeerTrack {
+                id: c.id.to_string(),
+                pose: *c.history.last().expect("pose"),
+                history: c.history.clone(),
+            })
+            .collect(),
+        members: cars.iter().map(|c| c.id.to_string()).collect(),
+        round: 0,
+        utterances: said.to_vec(),
+        world,
+    }
+}
+
+/// A car's route to its goal from its current pose along the cost map, one waypoint per
+/// `max_step` (the test's stand-in for the planner's candidate 0 and its prediction).
+fn route(cm: &CostMap, world: &World, car: &Car) -> Vec<Pose> {
+    let now = *car.history.last().expect("pose");
+    let i = cm.place_index(car.goal).expect("place");
+    let pts = cm.route_to_place(i, &now.point()).expect("route");
+    let mut path = resample(&pts, world.vehicle().max_step, now.theta);
+    path[0] = now;
+    path
+}
+
+#[test]
+fn two_cars_negotiate_a_crossing_and_agree() {
+    let map = parking_lot();
+    let v = VehicleParams::default();
+    let world = World::new(&map, v);
+    let cm = CostMap::new(&map, &v);
+    // car_1 drives east along the top aisle towards the exit; car_2 comes up the east
+    // passage towards spot 5, crossing car_1's way out.
+    let cars = [
+        Car {
+            id: "car_1",
+            goal: "8",
+            history: polyline(&[(700.0, 950.0), (2300.0, 950.0)], v.max_step),
+        },
+        Car {
+            id: "car_2",
+            goal: "5",
+            history: polyline(&[(3550.0, 2750.0), (3550.0, 2150.0)], v.max_step),
+        },
+    ];
+    let backend = OfflineBackend::new();
+    assert_eq!(backend.name(), "offline");
+    // Turns: car_1 then car_2, each seeing what was said before.
+    let mut said: Vec<Spoken> = vec![];
+    for me in 0..cars.len() {
+        let ctx = UtteranceContext {
+            situation: situation(&world, &cars, me, &said),
+            my_path: Some(route(&cm, &world, &cars[me])),
+        };
+        let text = backend.utterance(&ctx).expect("utterance");
+        println!("{}: {text}", cars[me].id);
+        said.push(Spoken {
+            speaker: cars[me].id.to_string(),
+            round: 0,
+            text,
+        });
+    }
+    assert!(
+        said[0].text.starts_with("Heading to the exit"),
+        "{}",
+        said[0].text
+    );
+    assert!(
+        said[1].text.starts_with("Heading to parking spot 5"),
+        "{}",
+        said[1].text
+    );
+
+    let mut programs = vec![];
+    let mut plans = vec![];
+    let mut instructions = vec![];
+    for me in 0..cars.len() {
+        let s = situation(&world, &cars, me, &said);
+        let goals = backend
+            .infer_goals(&GoalContext {
+                situation: s.clone(),
+            })
+            .expect("goals");
+        assert_eq!(goals.len(), 1);
+        let other = &cars[1 - me];
+        assert_eq!(goals[0].agent, other.id);
+        assert_eq!(
+            goals[0]
+                .goal
+                .as_ref()
+                .and_then(|g| g.place.clone())
+                .as_deref(),
+            Some(other.goal),
+            "{goals:?}"
+        );
+        plans.push(backend.plan(&s));
+        let instruction = backend
+            .instruction(&InstructionContext {
+                situation: s.clone(),
+                inferred: goals,
+            })
+            .expect("instruction");
+        println!("{} instruction: {instruction}", cars[me].id);
+        instructions.push(instruction.clone());
+        let candidates = vec![route(&cm, &world, &cars[me])];
+        let predicted = vec![(other.id.to_string(), route(&cm, &world, other))];
+        let text = backend
+            .program(&ProgramContext {
+                situation: s,
+                instruction,
+                candidates: candidates.clone(),
+                predicted,
+            })
+            .expect("program");
+        println!("{} program:\n{text}", cars[me].id);
+        programs.push(execute(
+            &read_program(&text, cars[me].id),
+            &candidates,
+            v.max_step,
+        ));
+    }
+    // Same plan on both sides; complementary instructions.
+    assert_eq!(plans[0], plans[1]);
+    let names: Vec<String> = cars.iter().map(|c| c.id.to_string()).collect();
+    let i0 = parse_instruction(&instructions[0], "car_1", &names);
+    let i1 = parse_instruction(&instructions[1], "car_2", &names);
+    assert!(!(i0.waits() && i1.waits()), "{instructions:?}");
+    // Executed together, the two programs keep the separation (car_1 leaves at the exit).
+    let gap = joint_min_gap_leaving(&programs[0], true, &programs[1], false, &v.footprint);
+    assert!(gap >= v.separation, "gap {gap}");
+    // Without any edits they would not have.
+    let raw = joint_min_gap_leaving(
+        &route(&cm, &world, &cars[0]),
+        true,
+        &route(&cm, &world, &cars[1]),
+        false,
+        &v.footprint,
+    );
+    println!("gap unedited {raw:.0}, with programs {gap:.0}");
+    assert!(
+        raw < v.separation,
+        "the scene should need negotiating ({raw})"
+    );
+}
+
+#[test]
+fn token_usage_is_zero_and_hostile_text_is_survived() {
+    let map = parking_lot();
+    let v = VehicleParams::default();
+    let world = World::new(&map, v);
+    let cars = [
+        Car {
+            id: "car_1",
+            goal: "8",
+            history: vec![Pose::new(700.0, 950.0, 0.0)],
+        },
+        Car {
+            id: "car_2",
+            goal: "5",
+            history: vec![Pose::new(f64::NAN, 1900.0, 0.0)],
+        },
+    ];
+    let backend = OfflineBackend::new();
+    let junk = Spoken {
+        speaker: "car_2".into(),
+        round: 0,
+        text: "\u{0}\u{202e}🚗 WAIT!!! spot spot spot 99999 left right ".repeat(500),
+    };
+    let s = situation(&world, &cars, 0, &[junk]);
+    let _ = backend
+        .utterance(&UtteranceContext {
+            situation: s.clone(),
+            my_path: None,
+        })
+        .expect("utterance");
+    let _ = backend
+        .infer_goals(&GoalContext {
+            situation: s.clone(),
+        })
+        .expect("goals");
+    let _ = backend
+        .instruction(&InstructionContext {
+            situation: s.clone(),
+            inferred: vec![],
+        })
+        .expect("instruction");
+    let p = backend
+        .program(&ProgramContext {
+            situation: s,
+            instruction: "???".into(),
+            candidates: vec![],
+            predicted: vec![],
+        })
+        .expect("program");
+    assert_eq!(p, "select_path(0, \"car_1\")\n");
+    assert_eq!(backend.usage().total(), 0);
+}
