@@ -293,8 +293,10 @@ fn the_core_is_sans_io() {
             assert!(!src.contains(banned), "{name} mentions {banned}");
         }
     }
+    // The planner is a dependency on purpose (goal inference and the offline synthesizer
+    // plan); the network and the clock are not.
     let manifest = include_str!("../Cargo.toml");
-    for banned in ["zenoh", "tokio", "reqwest", "cape-planner", "rand"] {
+    for banned in ["zenoh", "tokio", "reqwest", "rand"] {
         assert!(!manifest.contains(banned), "Cargo.toml depends on {banned}");
     }
 }
