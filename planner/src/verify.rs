@@ -25,10 +25,11 @@
 //! Distances are map units; steps are timeline indices (step `k` moves from entry `k - 1` to
 //! entry `k`).
 
-use crate::collision::{step_separation, Nearest, World, SEPARATION_TOLERANCE};
+use crate::collision::{polygon_distance, step_separation, Nearest, World, SEPARATION_TOLERANCE};
 use crate::dsl::{resolve_selection, EditSet, Judged, LineReport, LineStatus, ParsedProgram};
-use crate::geom::{Footprint, Path, Pose};
+use crate::geom::{angle_diff_deg, Footprint, Path, Pose};
 use serde::{Deserialize, Serialize};
+use std::cell::RefCell;
 use std::collections::{HashMap, HashSet};
 use std::fmt;
 use std::hash::{BuildHasherDefault, Hash, Hasher};
@@ -150,7 +151,11 @@ impl fmt::Display for Verified {
                 writeln!(
                     f,
                     "  {}: gap {} at step {} (steps {}-{})",
-                    c.peer, c.distance, c.step, c.from_step, c.to_step
+                    c.peer,
+                    gap_text(c.distance),
+                    c.step,
+                    c.from_step,
+                    c.to_step
                 )?;
             }
         }
@@ -270,6 +275,15 @@ pub fn verify(
     }
 }
 
+/// A gap for a message: rounded to 0.1, or "0 (overlap)".
+fn gap_text(d: f64) -> String {
+    if d <= 0.0 {
+        "0 (overlap)".to_string()
+    } else {
+        round1(d).to_string()
+    }
+}
+
 /// Rounds a reported distance to 0.1 map units.
 fn round1(d: f64) -> f64 {
     (d * 10.0).round() / 10.0
@@ -349,10 +363,30 @@ struct Checker<'w> {
     margin: f64,
     /// Steps already measured: safe or not.
     safe: HashMap<Seg, bool, FxBuild>,
+    /// Bounding boxes `[min x, min y, max x, max y]` of the obstacles, for [`Checker::clearly_safe`].
+    boxes: Vec<[f64; 4]>,
     /// Unsafe steps of the selected candidate, which lines may keep but not add to.
     tolerated: HashSet<Seg, FxBuild>,
     /// Per peer, the conflict of the accepted timeline.
     stats: Vec<PeerStats>,
+    /// Peer steps that needed more than the centre-distance test: our step, the peer and the
+    /// step index → the gap when it is a conflict. Lines that leave a stretch of the timeline
+    /// as it was find its steps here.
+    near: RefCell<HashMap<NearKey, Option<f64>, FxBuild>>,
+}
+
+/// The cache key of one step of our timeline against one peer at one step index.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct NearKey {
+    seg: Seg,
+    peer_step: u64,
+}
+
+impl Hash for NearKey {
+    fn hash<H: Hasher>(&self, state: &mut H) {
+        self.seg.hash(state);
+        state.write_u64(self.peer_step);
+    }
 }
 
 impl<'w> Checker<'w> {
@@ -365,8 +399,25 @@ impl<'w> Checker<'w> {
             separation: v.separation,
             margin: v.safety_margin,
             safe: HashMap::with_capacity_and_hasher(base.len() * 4, FxBuild::default()),
+            boxes: world
+                .map()
+                .obstacles
+                .iter()
+                .map(|o| {
+                    o.polygon.iter().fold(
+                        [
+                            f64::INFINITY,
+                            f64::INFINITY,
+                            f64::NEG_INFINITY,
+                            f64::NEG_INFINITY,
+                        ],
+                        |b, p| [b[0].min(p.x), b[1].min(p.y), b[2].max(p.x), b[3].max(p.y)],
+                    )
+                })
+                .collect(),
             tolerated: HashSet::default(),
             stats: Vec::new(),
+            near: RefCell::new(HashMap::default()),
         };
         for (a, b) in steps(base) {
             let key = Seg::new(a, b);
@@ -374,7 +425,7 @@ impl<'w> Checker<'w> {
                 c.tolerated.insert(key);
             }
         }
-        c.stats = peers.iter().map(|p| c.peer_stats(base, p)).collect();
+        c.stats = (0..peers.len()).map(|i| c.peer_stats(base, i)).collect();
         c
     }
 
@@ -410,9 +461,47 @@ impl<'w> Checker<'w> {
         if let Some(&s) = self.safe.get(&key) {
             return s;
         }
-        let s = self.world.step_is_safe(a, b);
+        let s = self.clearly_safe(a, b) || self.world.step_is_safe(a, b);
         self.safe.insert(key, s);
         s
+    }
+
+    /// A cheap sufficient test for [`World::step_is_safe`]: a step that does not turn sweeps
+    /// exactly the convex hull of its two end footprints, which lies inside the box around
+    /// their corners; when that box keeps the safety margin from the map edges and from every
+    /// obstacle's box, the step is safe. Never says safe when `step_is_safe` would not.
+    fn clearly_safe(&self, a: &Pose, b: &Pose) -> bool {
+        if a.theta != b.theta {
+            return false;
+        }
+        let mut bx = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        for p in self
+            .footprint
+            .corners(a)
+            .iter()
+            .chain(&self.footprint.corners(b))
+        {
+            bx = [
+                bx[0].min(p.x),
+                bx[1].min(p.y),
+                bx[2].max(p.x),
+                bx[3].max(p.y),
+            ];
+        }
+        let m = self.margin;
+        let map = self.world.map();
+        let inside = bx[0] >= m && bx[1] >= m && map.width - bx[2] >= m && map.height - bx[3] >= m;
+        inside
+            && self.boxes.iter().all(|o| {
+                let dx = (o[0] - bx[2]).max(bx[0] - o[2]).max(0.0);
+                let dy = (o[1] - bx[3]).max(bx[1] - o[3]).max(0.0);
+                dx.hypot(dy) >= m
+            })
     }
 
     /// Checks a trial timeline: every step safe (or an unsafe step of the candidate), and no
@@ -426,25 +515,32 @@ impl<'w> Checker<'w> {
             }
         }
         let mut out = Vec::with_capacity(self.peers.len());
-        for (peer, cur) in self.peers.iter().zip(&self.stats) {
-            let new = self.peer_stats(tl, peer);
+        for (i, (peer, cur)) in self.peers.iter().zip(&self.stats).enumerate() {
+            let new = self.peer_stats(tl, i);
             let sep = self.separation;
             if new.count > 0 {
                 if cur.count == 0 {
-                    return Err(format!(
-                        "comes within {} of {} at execution step {} (separation {sep}); the path before this line did not",
-                        round1(new.min),
-                        peer.id,
-                        new.min_step
-                    ));
+                    return Err(if new.min <= 0.0 {
+                        format!(
+                            "overlaps {} at execution step {}; the path before this line kept the separation ({sep})",
+                            peer.id, new.min_step
+                        )
+                    } else {
+                        format!(
+                            "comes within {} of {} at execution step {} (separation {sep}); the path before this line did not",
+                            round1(new.min),
+                            peer.id,
+                            new.min_step
+                        )
+                    });
                 }
                 if new.min < cur.min - 1e-6 {
                     return Err(format!(
                         "brings {} closer: {} at execution step {}, was {} at step {} (separation {sep})",
                         peer.id,
-                        round1(new.min),
+                        gap_text(new.min),
                         new.min_step,
-                        round1(cur.min),
+                        gap_text(cur.min),
                         cur.min_step
                     ));
                 }
@@ -454,7 +550,7 @@ impl<'w> Checker<'w> {
                         peer.id,
                         new.count,
                         cur.count,
-                        round1(new.min),
+                        gap_text(new.min),
                         new.min_step
                     ));
                 }
@@ -481,8 +577,11 @@ impl<'w> Checker<'w> {
         }
     }
 
-    /// Calls `f(step, gap)` for every conflict step of `tl` with `peer`.
-    fn for_each_conflict(&self, tl: &[Pose], peer: &PeerPath, mut f: impl FnMut(usize, f64)) {
+    /// Calls `f(step, gap)` for every conflict step of `tl` with peer `pi`.
+    fn for_each_conflict(&self, tl: &[Pose], pi: usize, mut f: impl FnMut(usize, f64)) {
+        let Some(peer) = self.peers.get(pi) else {
+            return;
+        };
         let pt = &peer.timeline;
         let (Some(a_last), Some(b_last)) = (tl.len().checked_sub(1), pt.len().checked_sub(1))
         else {
@@ -495,6 +594,7 @@ impl<'w> Checker<'w> {
             + peer.footprint.circumradius()
             + self.separation
             + SEPARATION_TOLERANCE;
+        let threshold = self.separation + SEPARATION_TOLERANCE;
         for k in 1..=horizon {
             let a0 = &tl[(k - 1).min(a_last)];
             let a1 = &tl[k.min(a_last)];
@@ -503,16 +603,31 @@ impl<'w> Checker<'w> {
             if centre_min_distance(a0, a1, b0, b1) >= reach {
                 continue;
             }
-            let d = step_separation(&self.footprint, a0, a1, &peer.footprint, b0, b1);
-            if d < self.separation {
+            let key = NearKey {
+                seg: Seg::new(a0, a1),
+                peer_step: ((pi as u64) << 32) ^ k as u64,
+            };
+            let cached = self.near.borrow().get(&key).copied();
+            let gap = cached.unwrap_or_else(|| {
+                let gap =
+                    if clearly_apart(&self.footprint, a0, a1, &peer.footprint, b0, b1, threshold) {
+                        None
+                    } else {
+                        let d = step_separation(&self.footprint, a0, a1, &peer.footprint, b0, b1);
+                        (d < self.separation).then_some(d)
+                    };
+                self.near.borrow_mut().insert(key, gap);
+                gap
+            });
+            if let Some(d) = gap {
                 f(k, d);
             }
         }
     }
 
-    fn peer_stats(&self, tl: &[Pose], peer: &PeerPath) -> PeerStats {
+    fn peer_stats(&self, tl: &[Pose], pi: usize) -> PeerStats {
         let mut s = PeerStats::NONE;
-        self.for_each_conflict(tl, peer, |k, d| {
+        self.for_each_conflict(tl, pi, |k, d| {
             s.count += 1;
             if d < s.min {
                 s.min = d;
@@ -525,9 +640,9 @@ impl<'w> Checker<'w> {
     /// The conflict stretches of `tl` with every peer.
     fn conflicts(&self, tl: &[Pose]) -> Vec<Conflict> {
         let mut out = Vec::new();
-        for peer in self.peers {
+        for (pi, peer) in self.peers.iter().enumerate() {
             let mut run: Option<Conflict> = None;
-            self.for_each_conflict(tl, peer, |k, d| {
+            self.for_each_conflict(tl, pi, |k, d| {
                 let d = round1(d);
                 match &mut run {
                     Some(c) if c.to_step + 1 == k => {
@@ -600,6 +715,70 @@ fn steps(tl: &[Pose]) -> impl Iterator<Item = (&Pose, &Pose)> {
     single
         .into_iter()
         .chain(tl.windows(2).map(|w| (&w[0], &w[1])))
+}
+
+/// True when the two footprints certainly stay at least `threshold` apart through the step
+/// (both moving by the motion model); false when that is not proven cheaply.
+///
+/// The same Lipschitz bound as [`step_separation`] (the gap changes per unit of step fraction
+/// by at most both centres' moves plus each circumradius times its turn), but an interval is
+/// settled as soon as its bound reaches `threshold` rather than refined to the exact minimum.
+/// With `threshold = separation + SEPARATION_TOLERANCE` a `true` here means `step_separation`
+/// would also report at least `separation`, so the verdict is the same, only cheaper.
+fn clearly_apart(
+    fa: &Footprint,
+    a0: &Pose,
+    a1: &Pose,
+    fb: &Footprint,
+    b0: &Pose,
+    b1: &Pose,
+    threshold: f64,
+) -> bool {
+    let turn = |p: &Pose, q: &Pose| angle_diff_deg(q.theta, p.theta).abs().to_radians();
+    let speed = a0.distance(a1)
+        + fa.circumradius() * turn(a0, a1)
+        + b0.distance(b1)
+        + fb.circumradius() * turn(b0, b1);
+    if !speed.is_finite() {
+        return false;
+    }
+    let gap_at = |t: f64| {
+        let pa = fa.corners(&a0.lerp(a1, t));
+        let pb = fb.corners(&b0.lerp(b1, t));
+        polygon_distance(&pa, &pb, true)
+    };
+    let (g0, g1) = (gap_at(0.0), gap_at(1.0));
+    if !(at_least(g0, threshold) && at_least(g1, threshold)) {
+        return false;
+    }
+    let mut stack = [(0.0_f64, 1.0_f64, g0, g1); 16];
+    let mut len = 1usize;
+    let mut evaluations = 2usize;
+    while len > 0 {
+        len -= 1;
+        let (t0, t1, g0, g1) = stack[len];
+        if 0.5 * (g0 + g1 - speed * (t1 - t0)) >= threshold {
+            continue;
+        }
+        if evaluations >= 24 || len + 2 > stack.len() {
+            return false;
+        }
+        let tm = 0.5 * (t0 + t1);
+        let gm = gap_at(tm);
+        evaluations += 1;
+        if !at_least(gm, threshold) {
+            return false;
+        }
+        stack[len] = (t0, tm, g0, gm);
+        stack[len + 1] = (tm, t1, gm, g1);
+        len += 2;
+    }
+    true
+}
+
+/// `v >= t`, false for NaN: a gap that cannot be measured is not proven clear.
+fn at_least(v: f64, t: f64) -> bool {
+    v >= t
 }
 
 /// Smallest distance between the two centres while both move linearly through one step.
@@ -703,6 +882,12 @@ mod tests {
         );
         let r3 = reason(&v, 3);
         assert!(r3.contains("obstacle block"), "{r3}");
+        // Within the margin but not touching: the distance is named.
+        let v = run("modify_translation(8, 0, -190, \"car_1\")", &[]);
+        assert_eq!(
+            reason(&v, 1),
+            "brings the vehicle within 10 of obstacle block at execution step 9 (safety margin 30)"
+        );
         assert_eq!(v.timeline, lane(600.0));
         assert!(v.notes.iter().any(|n| n.contains("candidate 0")));
     }
