@@ -445,7 +445,7 @@ impl<'w> Checker<'w> {
             } else if s.count > 0 {
                 notes.push(format!(
                     "candidate {index} already comes within {} of {} at step {} ({} steps under separation {})",
-                    round1(s.min),
+                    gap_text(s.min),
                     p.id,
                     s.min_step,
                     s.count,
