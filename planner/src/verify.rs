@@ -26,7 +26,9 @@
 //! entry `k`).
 
 use crate::collision::{polygon_distance, step_separation, Nearest, World, SEPARATION_TOLERANCE};
-use crate::dsl::{resolve_selection, EditSet, Judged, LineReport, LineStatus, ParsedProgram};
+use crate::dsl::{resolve_selection, EditSet, Judged, ParsedProgram};
+/// The per-line report types, defined with the DSL and shared with [`crate::dsl::apply`].
+pub use crate::dsl::{LineReport, LineStatus};
 use crate::geom::{angle_diff_deg, Footprint, Path, Pose};
 use serde::{Deserialize, Serialize};
 use std::cell::RefCell;
