@@ -1,8 +1,8 @@
 //! Verifier benchmarks: a 10-line program against 2 peers in the parking lot.
 //!
-//! The map is built inline with the geometry of `fleet_configs/maps/parking_lot.toml` (the
-//! fences, corner islands, row-end curbs and the 13 parked cars), so the bench does not
-//! depend on the map loader. Target: median ≤ 100 µs for `verify/10_lines_2_peers`.
+//! The map is `fleet_configs/maps/parking_lot.toml`; if it cannot be loaded, an inline copy
+//! of its geometry (the fences, corner islands, row-end curbs and the 13 parked cars) is
+//! used instead. Target: median ≤ 100 µs for `verify/10_lines_2_peers`.
 
 #![allow(missing_docs)] // criterion_group! generates an undocumented function.
 
@@ -27,8 +27,23 @@ fn poly(pts: &[(f64, f64)]) -> Vec<Point> {
     pts.iter().map(|&(x, y)| Point::new(x, y)).collect()
 }
 
-/// The parking lot, 4000 × 3000 cm.
+/// The shipped parking lot, or the inline copy when it cannot be loaded.
 fn parking_lot() -> Map {
+    let file = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../fleet_configs/maps/parking_lot.toml"
+    );
+    match Map::load(file) {
+        Ok(map) => map,
+        Err(e) => {
+            eprintln!("{e}; using the inline parking lot");
+            inline_parking_lot()
+        }
+    }
+}
+
+/// The parking lot, 4000 × 3000 cm, as `fleet_configs/maps/parking_lot.toml` describes it.
+fn inline_parking_lot() -> Map {
     use ObstacleKind::*;
     let mut obstacles = vec![
         ("fence_north", Fence, rect(0.0, 0.0, 4000.0, 30.0)),
@@ -127,7 +142,9 @@ wait(2, 500, "car_1")                       # beyond the cap: rejected by the pa
 ```"#;
 
 fn bench(c: &mut Criterion) {
-    let world = World::new(&parking_lot(), VehicleParams::default());
+    let map = parking_lot();
+    let world = World::new(&map, VehicleParams::default());
+    let inline = World::new(&inline_parking_lot(), VehicleParams::default());
     // car_1 drives east along the north aisle (centre line y = 905).
     let candidates = vec![
         straight((900.0, 905.0), (3000.0, 905.0)),
@@ -135,6 +152,7 @@ fn bench(c: &mut Criterion) {
     ];
     for c in &candidates {
         assert!(world.check_path(c).is_ok(), "bench candidate must be safe");
+        assert!(inline.check_path(c).is_ok(), "bench candidate must be safe");
     }
     let fp = VehicleParams::default().footprint;
     // car_2 waits in spot 6, pulls out north into the aisle and turns east.
