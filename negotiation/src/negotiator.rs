@@ -170,6 +170,13 @@ impl Negotiator {
         self.session.is_some()
     }
 
+    /// True while this agent is not in a session but is triggered: it will open one (or
+    /// expects a peer's open) once the settle delay or the open grace passes. A vehicle
+    /// holds meanwhile, so it does not move away from the negotiation it is about to join.
+    pub fn awaiting_open(&self) -> bool {
+        self.session.is_none() && self.open_at.is_some()
+    }
+
     /// Execution steps left before this agent may open a session with `peer` (0 = none).
     pub fn cooldown_with(&self, peer: &AgentId) -> u32 {
         self.pairs.get(peer).map_or(0, |p| p.cooldown)

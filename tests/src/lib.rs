@@ -1,1 +1,277 @@
-//! Cross-crate integration tests for CaPE fleet live in `tests/tests/`.
+//! The one in-process Zenoh harness every network test uses (after zenoh's own
+//! `TestSessions`): sessions on 127.0.0.1 with OS-chosen ports and multicast off, a hub that
+//! the others connect to, timeouts on every await, and an observer that records what the
+//! fleet publishes so tests can assert on it.
+
+use cape_agent::{run_agent, AgentOptions, AgentReport, BodyKind, Method};
+use cape_planner::collision::footprint_gap;
+use cape_planner::fleet::Fleet;
+use cape_planner::geom::{Footprint, Pose};
+use cape_protocol::{decode, keys, AgentId, FleetId, Key, KeyKind, SessionMsg};
+use std::collections::BTreeMap;
+use std::future::Future;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use zenoh::Session;
+
+/// The bound on any single await in a test.
+pub const TIMEOUT: Duration = Duration::from_secs(60);
+
+/// Awaits `f` within [`TIMEOUT`], panicking with `what` if it takes longer.
+pub async fn within<T>(what: &str, f: impl Future<Output = T>) -> T {
+    match tokio::time::timeout(TIMEOUT, f).await {
+        Ok(v) => v,
+        Err(_) => panic!("timed out after {TIMEOUT:?}: {what}"),
+    }
+}
+
+/// The repository's `fleet_configs/` folder.
+pub fn fleet_configs() -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../fleet_configs"))
+}
+
+/// A hub session (listening on an OS-chosen loopback port) and the endpoints to reach it.
+pub async fn open_hub() -> (Session, Vec<String>) {
+    let config = cape_agent::zenoh_config::loopback_peer(&[]).expect("loopback config");
+    let hub = within("open hub", zenoh::open(config))
+        .await
+        .expect("open hub");
+    let endpoints = cape_agent::zenoh_config::listen_endpoints(&hub).await;
+    assert!(!endpoints.is_empty(), "hub has no TCP endpoint");
+    (hub, endpoints)
+}
+
+/// A peer session connected to `endpoints`, itself listening on an OS-chosen port.
+pub async fn open_peer(endpoints: &[String]) -> Session {
+    let config = cape_agent::zenoh_config::loopback_peer(endpoints).expect("loopback config");
+    within("open peer", zenoh::open(config))
+        .await
+        .expect("open peer")
+}
+
+/// What an observer saw.
+#[derive(Debug, Default)]
+pub struct Seen {
+    /// Every pose, in arrival order.
+    pub poses: Vec<cape_protocol::Pose>,
+    /// The latest pose of each vehicle.
+    pub latest: BTreeMap<String, Pose>,
+    /// Smallest footprint gap between any two vehicles' latest poses, and who.
+    pub min_gap: Option<(f64, String, String)>,
+    /// Every session message, in arrival order.
+    pub sessions: Vec<SessionMsg>,
+    /// Every decision, in arrival order.
+    pub decisions: Vec<cape_protocol::Decision>,
+}
+
+/// Records a fleet's poses, session traffic and decisions.
+pub struct Observer {
+    seen: Arc<Mutex<Seen>>,
+    _subs: Vec<zenoh::pubsub::Subscriber<()>>,
+}
+
+impl Observer {
+    /// Subscribes on `session` to `fleet`'s traffic; gaps are measured with `footprint`.
+    pub async fn new(session: &Session, fleet: &str, footprint: Footprint) -> Observer {
+        let fleet = FleetId::new(fleet).expect("fleet id");
+        let seen = Arc::new(Mutex::new(Seen::default()));
+        let mut subs = vec![];
+        let (s, f) = (seen.clone(), fleet.clone());
+        subs.push(
+            within(
+                "subscribe poses",
+                session
+                    .declare_subscriber(KeyKind::AgentPose.subscription(&fleet))
+                    .callback(move |sample| {
+                        let Some(Key::AgentPose(id)) = cape_protocol::parse_key(&f, sample.key_expr().as_str()) else {
+                            return;
+                        };
+                        let Ok(p) = decode::<cape_protocol::Pose>(&sample.payload().to_bytes(), Some(id.as_str())) else {
+                            return;
+                        };
+                        let pose = Pose::new(p.x, p.y, p.theta);
+                        let mut seen = s.lock().expect("observer lock");
+                        for (other, op) in &seen.latest.clone() {
+                            if other == id.as_str() {
+                                continue;
+                            }
+                            let gap = footprint_gap(&footprint, &pose, &footprint, op);
+                            if seen.min_gap.as_ref().is_none_or(|(g, _, _)| gap < *g) {
+                                seen.min_gap = Some((gap, id.to_string(), other.clone()));
+                            }
+                        }
+                        seen.latest.insert(id.to_string(), pose);
+                        seen.poses.push(p);
+                    }),
+            )
+            .await
+            .expect("subscribe poses"),
+        );
+        let (s, f) = (seen.clone(), fleet.clone());
+        subs.push(
+            within(
+                "subscribe sessions",
+                session
+                    .declare_subscriber(KeyKind::Session.subscription(&fleet))
+                    .callback(move |sample| {
+                        let Some(Key::Session(sid)) = cape_protocol::parse_key(&f, sample.key_expr().as_str()) else {
+                            return;
+                        };
+                        if let Ok(m) = decode::<SessionMsg>(&sample.payload().to_bytes(), Some(sid.as_str())) {
+                            s.lock().expect("observer lock").sessions.push(m);
+                        }
+                    }),
+            )
+            .await
+            .expect("subscribe sessions"),
+        );
+        let (s, f) = (seen.clone(), fleet);
+        subs.push(
+            within(
+                "subscribe decisions",
+                session
+                    .declare_subscriber(KeyKind::AgentLog.subscription(&f))
+                    .callback(move |sample| {
+                        let Some(Key::AgentLog(id)) = cape_protocol::parse_key(&f, sample.key_expr().as_str()) else {
+                            return;
+                        };
+                        if let Ok(d) = decode::<cape_protocol::Decision>(&sample.payload().to_bytes(), Some(id.as_str())) {
+                            s.lock().expect("observer lock").decisions.push(d);
+                        }
+                    }),
+            )
+            .await
+            .expect("subscribe decisions"),
+        );
+        Observer { seen, _subs: subs }
+    }
+
+    /// Runs `f` on what was seen so far.
+    pub fn with<T>(&self, f: impl FnOnce(&Seen) -> T) -> T {
+        f(&self.seen.lock().expect("observer lock"))
+    }
+}
+
+/// A fleet of in-process agents with kinematic bodies, each on its own Zenoh session, all
+/// connected to one hub, plus an observer on the hub.
+pub struct InProcessFleet {
+    /// The fleet.
+    pub fleet: Arc<Fleet>,
+    /// What the hub saw.
+    pub observer: Observer,
+    /// The hub session (tests may publish on it, as a foreign node would).
+    pub hub: Session,
+    /// The hub's endpoints.
+    pub endpoints: Vec<String>,
+    stop: tokio::sync::watch::Sender<bool>,
+    agents: Vec<(String, tokio::task::JoinHandle<Result<AgentReport, cape_agent::AgentError>>)>,
+}
+
+impl InProcessFleet {
+    /// Starts every agent of `fleet` listed in `ids` (all when empty).
+    pub async fn start(fleet: Fleet, ids: &[&str], method: Method) -> InProcessFleet {
+        let fleet = Arc::new(fleet);
+        let (hub, endpoints) = open_hub().await;
+        let observer = Observer::new(&hub, &fleet.name, fleet.vehicle.footprint).await;
+        let (stop, _) = tokio::sync::watch::channel(false);
+        let mut this = InProcessFleet {
+            fleet: fleet.clone(),
+            observer,
+            hub,
+            endpoints,
+            stop,
+            agents: vec![],
+        };
+        let all: Vec<String> = fleet.agents.iter().map(|a| a.id.clone()).collect();
+        let chosen: Vec<String> = if ids.is_empty() {
+            all
+        } else {
+            ids.iter().map(|s| s.to_string()).collect()
+        };
+        for id in chosen {
+            this.spawn(&id, method).await;
+        }
+        this
+    }
+
+    /// Starts one more agent.
+    pub async fn spawn(&mut self, id: &str, method: Method) {
+        let session = open_peer(&self.endpoints).await;
+        let opts = AgentOptions {
+            fleet: self.fleet.clone(),
+            id: AgentId::new(id).expect("agent id"),
+            body: BodyKind::Kinematic,
+            method,
+            languages: None,
+            seed: 0,
+        };
+        let mut stop = self.stop.subscribe();
+        let handle = tokio::spawn(run_agent(opts, session, async move {
+            let _ = stop.wait_for(|s| *s).await;
+        }));
+        self.agents.push((id.to_string(), handle));
+    }
+
+    /// Kills one agent's task outright (its session drops with it, as if the process died).
+    pub fn kill(&mut self, id: &str) {
+        if let Some(i) = self.agents.iter().position(|(a, _)| a == id) {
+            let (_, h) = self.agents.remove(i);
+            h.abort();
+        }
+    }
+
+    /// Waits until every vehicle in `ids` is at its goal pose (as announced), or panics
+    /// after `limit`. An exit goal counts once its last pose was there.
+    pub async fn wait_for_goals(&self, ids: &[&str], limit: Duration) {
+        let goals: Vec<(String, Pose)> = ids
+            .iter()
+            .map(|id| {
+                let a = self.fleet.agent(id).expect("agent in fleet");
+                (id.to_string(), a.goal_pose)
+            })
+            .collect();
+        let deadline = tokio::time::Instant::now() + limit;
+        loop {
+            let done = self.observer.with(|s| {
+                goals.iter().all(|(id, g)| {
+                    s.latest.get(id).is_some_and(|p| p.distance(g) < 1.0)
+                })
+            });
+            if done {
+                return;
+            }
+            if tokio::time::Instant::now() > deadline {
+                let latest = self.observer.with(|s| format!("{:?}", s.latest));
+                panic!("vehicles {ids:?} did not all reach their goals within {limit:?}; last poses {latest}");
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+
+    /// Stops every agent and returns their reports (a killed agent has none).
+    pub async fn stop(self) -> BTreeMap<String, AgentReport> {
+        let _ = self.stop.send(true);
+        let mut out = BTreeMap::new();
+        for (id, h) in self.agents {
+            match within("agent stop", h).await {
+                Ok(Ok(r)) => {
+                    out.insert(id, r);
+                }
+                Ok(Err(e)) => panic!("agent {id} failed: {e}"),
+                Err(e) if e.is_cancelled() => {}
+                Err(e) => panic!("agent {id} panicked: {e}"),
+            }
+        }
+        let _ = within("hub close", self.hub.close()).await;
+        out
+    }
+}
+
+/// The key a foreign publisher would use to impersonate `id`'s pose.
+pub fn pose_key(fleet: &str, id: &str) -> String {
+    keys::pose(
+        &FleetId::new(fleet).expect("fleet"),
+        &AgentId::new(id).expect("id"),
+    )
+}

@@ -1,0 +1,867 @@
+//! The agent's loop: one task per vehicle that ties the Zenoh link, the peer table, the
+//! negotiation state machine, the CaPE round, the runtime guard and the body together.
+//!
+//! Each execution step: the body reports where the vehicle is; the agent announces that pose;
+//! then it decides the step's motion. It holds while it is in (or about to open) a session or
+//! while a CaPE round is being computed. In lockstep with the simulator ([`BodyKind::Sim`]) it
+//! also waits, before deciding, until every live peer has announced its pose for the same
+//! step, so that what it decides is a function of the step's state and not of message timing:
+//! the same seed gives the same episode. A decided move goes through the runtime guard.
+//!
+//! Language steps and CaPE rounds run on blocking threads and come back as events, so the loop
+//! keeps answering the network while a slow backend thinks.
+
+use crate::body::{Body, BodyError, KinematicBody, SimBody, StepStart};
+use crate::cape::{self, Languages, Method, RoundPlan, RoundSettings, Snapshot};
+use crate::guard::{self, Age};
+use crate::net::{DropCounts, Inbound, Link, NetError, INBOUND_CAPACITY};
+use crate::peers::PeerTable;
+use cape_negotiation::backend::{Goal, PeerTrack, Spoken};
+use cape_negotiation::{Action, Millis, Negotiator, RoundOutcome, SpeakRequest};
+use cape_planner::collision::World;
+use cape_planner::fleet::Fleet;
+use cape_planner::geom::Pose;
+use cape_planner::map::PlaceKind;
+use cape_protocol::{
+    AgentId, Decision, FleetId, HeardUtterance, Motion, SeqCounter, SessionId, VehicleStatus,
+    PROTOCOL_VERSION,
+};
+use std::collections::VecDeque;
+use std::future::Future;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
+
+/// How the vehicle moves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BodyKind {
+    /// The simulator's `sim/<id>` keys, lockstep or real time.
+    Sim,
+    /// The agent integrates its own motion at `step_hz`.
+    #[default]
+    Kinematic,
+}
+
+impl std::str::FromStr for BodyKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "sim" => Ok(BodyKind::Sim),
+            "kinematic" => Ok(BodyKind::Kinematic),
+            other => Err(format!("unknown body {other:?}: expected sim or kinematic")),
+        }
+    }
+}
+
+/// What an agent is asked to be.
+#[derive(Debug, Clone)]
+pub struct AgentOptions {
+    /// The fleet file, loaded and validated.
+    pub fleet: Arc<Fleet>,
+    /// This vehicle's id: one of the fleet's agents.
+    pub id: AgentId,
+    /// How it moves.
+    pub body: BodyKind,
+    /// How it decides.
+    pub method: Method,
+    /// The language backends; `None` for the fleet's `[language]` table.
+    pub languages: Option<Languages>,
+    /// Extra seed mixed into the planner's (the simulator passes the episode's).
+    pub seed: u64,
+}
+
+/// How an agent's run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// Parked at its goal.
+    Arrived,
+    /// Left the world through the exit.
+    Exited,
+    /// Stopped from outside (shutdown, or the simulator's clock stopped) before its goal.
+    Stopped,
+    /// The simulator reported a collision.
+    Collided,
+}
+
+/// What an agent did, for tests, benchmarks and the simulator's metrics.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct AgentReport {
+    /// The vehicle.
+    pub id: String,
+    /// How it ended.
+    pub outcome: Outcome,
+    /// Execution steps seen.
+    pub steps: u64,
+    /// Steps in which it moved.
+    pub moved: u64,
+    /// Steps the runtime guard held it.
+    pub guard_holds: u64,
+    /// Negotiation rounds completed.
+    pub negotiations: u32,
+    /// Wall time of each CaPE round, milliseconds.
+    pub decision_ms: Vec<f64>,
+    /// Every decision it published, in order.
+    pub decisions: Vec<Decision>,
+    /// Inbound messages it dropped, by reason.
+    pub drops: DropCounts,
+    /// Tokens its language backends used.
+    pub tokens: u64,
+}
+
+impl AgentReport {
+    /// The mean decision latency, milliseconds (0 with no decision).
+    pub fn decision_ms_mean(&self) -> f64 {
+        if self.decision_ms.is_empty() {
+            0.0
+        } else {
+            self.decision_ms.iter().sum::<f64>() / self.decision_ms.len() as f64
+        }
+    }
+}
+
+/// Why an agent could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    /// The id is not one of the fleet's agents.
+    #[error("agent {id:?} is not in fleet {fleet:?} (agents: {known})")]
+    UnknownAgent {
+        /// The id asked for.
+        id: String,
+        /// The fleet.
+        fleet: String,
+        /// The fleet's agent ids.
+        known: String,
+    },
+    /// The fleet name is not a valid key segment.
+    #[error("fleet name {0:?} cannot be used in Zenoh keys: {1}")]
+    BadFleetName(String, cape_protocol::IdError),
+    /// The language backends cannot be set up.
+    #[error(transparent)]
+    Language(#[from] cape::LanguageSetupError),
+    /// The negotiation parameters are invalid.
+    #[error("negotiation config: {0}")]
+    Negotiation(#[from] cape_negotiation::ConfigError),
+    /// The Zenoh side failed.
+    #[error(transparent)]
+    Net(#[from] NetError),
+    /// The body failed.
+    #[error(transparent)]
+    Body(BodyError),
+}
+
+/// How long, in lockstep, the agent waits for its live peers' poses of a step before it
+/// decides without them.
+const POSE_BARRIER: Duration = Duration::from_millis(1000);
+
+/// Runs one agent on `session` until it reaches its goal and is told to stop, leaves through
+/// the exit, the simulator's clock stops, or `shutdown` completes.
+pub async fn run_agent(
+    opts: AgentOptions,
+    session: zenoh::Session,
+    shutdown: impl Future<Output = ()> + Send,
+) -> Result<AgentReport, AgentError> {
+    let fleet = opts.fleet.clone();
+    let Some(spec) = fleet.agent(opts.id.as_str()).cloned() else {
+        return Err(AgentError::UnknownAgent {
+            id: opts.id.to_string(),
+            fleet: fleet.name.clone(),
+            known: fleet
+                .agents
+                .iter()
+                .map(|a| a.id.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+        });
+    };
+    let fleet_id = FleetId::new(&fleet.name)
+        .map_err(|e| AgentError::BadFleetName(fleet.name.clone(), e))?;
+    let languages = match opts.languages.clone() {
+        Some(l) => l,
+        None => Languages::from_config(&fleet.language)?,
+    };
+    let lockstep = opts.body == BodyKind::Sim;
+    let negotiation = cape_negotiation::Config {
+        trigger_radius: fleet.world.trigger_radius,
+        cooldown_steps: fleet.world.cooldown_steps,
+        max_hold_steps: fleet.world.max_hold_steps,
+        // In lockstep the poses of a step are all in before the agent decides, so there
+        // is nothing to settle.
+        settle_ms: if lockstep { 0 } else { cape_negotiation::Config::default().settle_ms },
+        ..cape_negotiation::Config::default()
+    };
+    let negotiator = Negotiator::new(opts.id.clone(), negotiation)?;
+
+    let (tx, rx) = mpsc::channel(INBOUND_CAPACITY);
+    let mut link = Link::with_session(session, fleet_id, opts.id.clone(), tx).await?;
+    let world = Arc::new(World::new(&fleet.map, fleet.vehicle));
+    let goal_place = spec.goal_place(&fleet.map);
+    let my_goal = Goal {
+        pose: spec.goal_pose,
+        place: goal_place.map(|p| p.name.clone()),
+    };
+    let exits = goal_place.is_some_and(|p| p.kind == PlaceKind::Exit);
+    let (jobs_tx, jobs_rx) = mpsc::unbounded_channel();
+    let seed = fleet.world.seed ^ opts.seed ^ fnv(opts.id.as_str());
+
+    let mut agent = Vehicle {
+        id: opts.id.clone(),
+        fleet: fleet.clone(),
+        world,
+        languages,
+        method: opts.method,
+        lockstep,
+        negotiator,
+        peers: PeerTable::new(),
+        pose: spec.start_pose,
+        history: VecDeque::new(),
+        goal: my_goal,
+        exits,
+        plan: None,
+        expect: None,
+        planning: false,
+        pending: None,
+        barrier_since: None,
+        heard_from_operator: vec![],
+        jobs: jobs_tx,
+        pose_seq: SeqCounter::starting_at(0),
+        log_seq: SeqCounter::starting_at(0),
+        started: Instant::now(),
+        seed,
+        rounds: 0,
+        report: AgentReport {
+            id: opts.id.to_string(),
+            outcome: Outcome::Stopped,
+            steps: 0,
+            moved: 0,
+            guard_holds: 0,
+            negotiations: 0,
+            decision_ms: vec![],
+            decisions: vec![],
+            drops: DropCounts::default(),
+            tokens: 0,
+        },
+        done: false,
+    };
+    tracing::info!(id = %agent.id, start = ?spec.start_pose, goal = ?spec.goal_pose, method = %opts.method, "agent up");
+
+    let result = match opts.body {
+        BodyKind::Kinematic => {
+            let body = KinematicBody::new(spec.start_pose, &fleet.vehicle, fleet.world.step_hz);
+            agent.drive(body, &link, rx, jobs_rx, shutdown).await
+        }
+        BodyKind::Sim => match link.sim_wiring().await {
+            Ok((inputs, publisher)) => {
+                let body = SimBody::new(opts.id.clone(), inputs, publisher);
+                agent.drive(body, &link, rx, jobs_rx, shutdown).await
+            }
+            Err(e) => Err(AgentError::Net(e)),
+        },
+    };
+    let actions = agent.negotiator.abort(agent.now());
+    for a in actions {
+        if let Action::Publish(msg) = a {
+            if let Err(e) = link.publish_session(&msg).await {
+                tracing::debug!(error = %e, "publishing the abort");
+            }
+        }
+    }
+    agent.report.drops = link.drops().snapshot();
+    agent.report.tokens = agent.languages.tokens();
+    link.close().await;
+    result.map(|()| agent.report)
+}
+
+/// Work that finished on a blocking thread.
+enum JobDone {
+    Utterance {
+        session: SessionId,
+        turn: u32,
+        text: String,
+    },
+    Round {
+        plan: Box<RoundPlan>,
+        session: Option<SessionId>,
+        heard: Vec<HeardUtterance>,
+        step: u64,
+    },
+}
+
+/// The agent's state.
+struct Vehicle {
+    id: AgentId,
+    fleet: Arc<Fleet>,
+    world: Arc<World>,
+    languages: Languages,
+    method: Method,
+    lockstep: bool,
+    negotiator: Negotiator,
+    peers: PeerTable,
+    pose: Pose,
+    history: VecDeque<Pose>,
+    goal: Goal,
+    exits: bool,
+    /// The verified timeline being executed, and the index of the current pose in it.
+    plan: Option<(Vec<Pose>, usize)>,
+    /// The timeline index the last commanded move goes to.
+    expect: Option<usize>,
+    /// A CaPE round is being computed.
+    planning: bool,
+    /// The step waiting for its motion (lockstep defers it while busy).
+    pending: Option<StepStart>,
+    /// When the pending step started waiting for the peers' poses.
+    barrier_since: Option<Instant>,
+    /// Operator instructions not yet used by a round.
+    heard_from_operator: Vec<Spoken>,
+    jobs: mpsc::UnboundedSender<JobDone>,
+    pose_seq: SeqCounter,
+    log_seq: SeqCounter,
+    started: Instant,
+    seed: u64,
+    rounds: u32,
+    report: AgentReport,
+    done: bool,
+}
+
+impl Vehicle {
+    fn now(&self) -> Millis {
+        Millis(self.started.elapsed().as_millis() as u64)
+    }
+
+    async fn drive<B: Body>(
+        &mut self,
+        mut body: B,
+        link: &Link,
+        mut inbound: mpsc::Receiver<Inbound>,
+        mut jobs: mpsc::UnboundedReceiver<JobDone>,
+        shutdown: impl Future<Output = ()> + Send,
+    ) -> Result<(), AgentError> {
+        tokio::pin!(shutdown);
+        // The first plan: candidate 0 of my own, before anyone is heard (planner-only's
+        // one and only plan).
+        self.start_round(None, vec![], vec![self.id.to_string()], 0);
+        while !self.done {
+            let wake = self.wake_deadline();
+            tokio::select! {
+                biased;
+                () = &mut shutdown => break,
+                Some(ev) = inbound.recv() => {
+                    let actions = self.on_inbound(ev);
+                    self.run_actions(actions, link).await;
+                }
+                Some(done) = jobs.recv() => {
+                    let actions = self.on_job(done, link).await;
+                    self.run_actions(actions, link).await;
+                }
+                step = body.next_step(), if self.pending.is_none() => {
+                    match step {
+                        Ok(s) => self.on_step_start(s, link).await,
+                        Err(BodyError::ClockStopped) => break,
+                        Err(e) => return Err(AgentError::Body(e)),
+                    }
+                }
+                () = sleep_until(self.started, wake), if wake.is_some() => {
+                    let actions = self.negotiator.tick(self.now());
+                    self.run_actions(actions, link).await;
+                }
+            }
+            self.try_act(&mut body, link).await?;
+        }
+        Ok(())
+    }
+
+    /// The next time the loop must wake without input: the negotiator's timer, or the end
+    /// of the pose barrier.
+    fn wake_deadline(&self) -> Option<Millis> {
+        let barrier = self.barrier_since.map(|t| {
+            Millis((t + POSE_BARRIER).duration_since(self.started).as_millis() as u64)
+        });
+        match (self.negotiator.next_wakeup(), barrier) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        }
+    }
+
+    fn on_inbound(&mut self, ev: Inbound) -> Vec<Action> {
+        let now = self.now();
+        match ev {
+            Inbound::Pose(p) => {
+                if let Err(why) = self.peers.on_pose(&p, now.0) {
+                    tracing::debug!(peer = %p.id, ?why, "pose not taken");
+                    return vec![];
+                }
+                if !self.method.negotiates() {
+                    return vec![];
+                }
+                self.negotiator.on_peer_pose(&p, now)
+            }
+            Inbound::Alive(id) => {
+                self.peers.on_alive(&id);
+                vec![]
+            }
+            Inbound::Lost(id) => {
+                // A vehicle that went out through the exit has left the world.
+                let left = self.peers.get(id.as_str()).is_some_and(|p| {
+                    self.fleet.map.places.iter().any(|pl| {
+                        pl.kind == PlaceKind::Exit && pl.pose.distance(&p.pose) < 1.0
+                    })
+                });
+                if left {
+                    self.peers.remove(&id);
+                } else {
+                    self.peers.on_lost(&id);
+                }
+                tracing::info!(peer = %id, left, "peer lost");
+                self.negotiator.on_peer_lost(&id, now)
+            }
+            Inbound::Session(msg) if self.method.negotiates() => {
+                self.negotiator.on_session_message(&msg, now)
+            }
+            Inbound::Session(_) => vec![],
+            Inbound::Say(instr) => {
+                tracing::info!(from = %instr.id, text = %instr.text, "instruction received");
+                self.heard_from_operator.push(Spoken {
+                    speaker: instr.id.to_string(),
+                    round: self.rounds,
+                    text: instr.text,
+                });
+                if !self.negotiator.is_negotiating() && !self.planning {
+                    let members = vec![self.id.to_string()];
+                    self.start_round(None, vec![], members, self.rounds);
+                }
+                vec![]
+            }
+        }
+    }
+
+    async fn on_job(&mut self, done: JobDone, link: &Link) -> Vec<Action> {
+        match done {
+            JobDone::Utterance {
+                session,
+                turn,
+                text,
+            } => match self.negotiator.submit_utterance(&session, turn, &text, self.now()) {
+                Ok(actions) => actions,
+                Err(e) => {
+                    tracing::info!(%session, error = %e, "utterance not sent");
+                    vec![]
+                }
+            },
+            JobDone::Round {
+                plan,
+                session,
+                heard,
+                step,
+            } => {
+                self.planning = false;
+                self.report.decision_ms.push(plan.latency_ms);
+                let decision = self.decision(&plan, session, heard, step);
+                tracing::info!(
+                    id = %self.id,
+                    step,
+                    selected = plan.report.selected,
+                    accepted = plan.report.accepted(),
+                    lines = plan.report.lines.len(),
+                    steps = plan.timeline.len().saturating_sub(1),
+                    instruction = %plan.instruction,
+                    "decision"
+                );
+                if let Err(e) = link.publish_decision(&decision).await {
+                    tracing::warn!(error = %e, "publishing the decision");
+                }
+                self.report.decisions.push(decision);
+                self.plan = Some((plan.timeline, 0));
+                self.expect = None;
+                vec![]
+            }
+        }
+    }
+
+    fn decision(
+        &mut self,
+        plan: &RoundPlan,
+        session: Option<SessionId>,
+        heard: Vec<HeardUtterance>,
+        step: u64,
+    ) -> Decision {
+        let inferred = plan
+            .inferred
+            .iter()
+            .filter_map(|g| {
+                Some(cape_protocol::InferredGoal {
+                    peer: AgentId::new(&g.agent).ok()?,
+                    goal: g.goal.as_ref().map(|goal| {
+                        goal.place
+                            .clone()
+                            .unwrap_or_else(|| format!("[{:.0}, {:.0}]", goal.pose.x, goal.pose.y))
+                    }),
+                    confidence: Some(g.confidence),
+                    reason: None,
+                })
+            })
+            .collect();
+        Decision {
+            v: PROTOCOL_VERSION,
+            id: self.id.clone(),
+            seq: self.log_seq.next_seq(),
+            step: Some(step),
+            stamp_ms: None,
+            session,
+            utterances: heard,
+            inferred_goals: inferred,
+            instruction: plan.instruction.clone(),
+            program: plan.program.clone(),
+            backend: plan.backends.clone(),
+            report: serde_json::to_value(&plan.report).unwrap_or(serde_json::Value::Null),
+        }
+    }
+
+    async fn run_actions(&mut self, actions: Vec<Action>, link: &Link) {
+        for action in actions {
+            match action {
+                Action::Publish(msg) => {
+                    if let Err(e) = link.publish_session(&msg).await {
+                        tracing::warn!(error = %e, "publishing a session message");
+                    }
+                }
+                Action::Speak(req) => self.speak(req),
+                Action::RoundComplete(outcome) => self.on_round_complete(outcome),
+                Action::SessionAbandoned { session, reason } => {
+                    tracing::info!(%session, ?reason, "session abandoned");
+                }
+                Action::Hold { .. } => {}
+                Action::Ignored {
+                    session,
+                    sender,
+                    reason,
+                } => tracing::debug!(%session, %sender, ?reason, "session message ignored"),
+                other => tracing::debug!(?other, "unhandled negotiation action"),
+            }
+        }
+    }
+
+    fn snapshot(&self, members: Vec<String>, round: u32, utterances: Vec<Spoken>) -> Snapshot {
+        Snapshot {
+            me: self.id.to_string(),
+            my_pose: self.pose,
+            my_history: self.history.iter().copied().collect(),
+            my_goal: Some(self.goal.clone()),
+            peers: self
+                .peers
+                .iter()
+                .map(|(id, p)| PeerTrack {
+                    id: id.to_string(),
+                    pose: p.pose,
+                    history: p.history.iter().copied().collect(),
+                })
+                .collect(),
+            members,
+            round,
+            utterances,
+        }
+    }
+
+    fn speak(&mut self, req: SpeakRequest) {
+        let members = req.turn_order.iter().map(|m| m.to_string()).collect();
+        let utterances = self.spoken(&req.heard, req.round);
+        let snap = self.snapshot(members, req.round, utterances);
+        let my_path = self.plan.as_ref().map(|(t, i)| t[(*i).min(t.len() - 1)..].to_vec());
+        let (world, langs, tx) = (self.world.clone(), self.languages.clone(), self.jobs.clone());
+        let (session, turn) = (req.session, req.turn);
+        tokio::task::spawn_blocking(move || {
+            let (text, backend) = cape::speak(&world, &snap, &langs, my_path);
+            tracing::debug!(?backend, %text, "utterance");
+            let _ = tx.send(JobDone::Utterance {
+                session,
+                turn,
+                text,
+            });
+        });
+    }
+
+    /// Utterances as the language steps see them, with any operator instructions first.
+    fn spoken(&self, heard: &[HeardUtterance], round: u32) -> Vec<Spoken> {
+        self.heard_from_operator
+            .iter()
+            .cloned()
+            .chain(heard.iter().map(|h| Spoken {
+                speaker: h.speaker.to_string(),
+                round,
+                text: h.text.clone(),
+            }))
+            .collect()
+    }
+
+    fn on_round_complete(&mut self, outcome: RoundOutcome) {
+        self.report.negotiations += 1;
+        self.rounds = outcome.round;
+        tracing::info!(
+            session = %outcome.session,
+            members = ?outcome.priority.iter().map(|m| m.as_str()).collect::<Vec<_>>(),
+            skipped = ?outcome.skipped.iter().map(|m| m.as_str()).collect::<Vec<_>>(),
+            "round complete"
+        );
+        let members = outcome.priority.iter().map(|m| m.to_string()).collect();
+        self.start_round(
+            Some(outcome.session),
+            outcome.utterances,
+            members,
+            outcome.round,
+        );
+    }
+
+    /// Starts a CaPE round on a blocking thread.
+    fn start_round(
+        &mut self,
+        session: Option<SessionId>,
+        heard: Vec<HeardUtterance>,
+        members: Vec<String>,
+        round: u32,
+    ) {
+        if self.planning {
+            return;
+        }
+        self.planning = true;
+        let utterances = self.spoken(&heard, round);
+        self.heard_from_operator.clear();
+        let snap = self.snapshot(members, round, utterances);
+        let settings = RoundSettings {
+            method: self.method,
+            k: 3,
+            seed: self.seed ^ u64::from(self.report.negotiations).wrapping_mul(0x9E37_79B9),
+        };
+        let (world, langs, tx) = (self.world.clone(), self.languages.clone(), self.jobs.clone());
+        let step = self.report.steps;
+        tokio::task::spawn_blocking(move || {
+            let plan = cape::plan_round(&world, &snap, &langs, settings);
+            let _ = tx.send(JobDone::Round {
+                plan: Box::new(plan),
+                session,
+                heard,
+                step,
+            });
+        });
+    }
+
+    async fn on_step_start(&mut self, s: StepStart, link: &Link) {
+        self.report.steps = s.step;
+        self.pose = s.pose;
+        self.history.push_back(s.pose);
+        if self.history.len() > crate::peers::HISTORY_LEN {
+            self.history.pop_front();
+        }
+        match s.status {
+            Some(VehicleStatus::Exited) => {
+                self.report.outcome = Outcome::Exited;
+                self.done = true;
+                return;
+            }
+            Some(VehicleStatus::Collided) => {
+                self.report.outcome = Outcome::Collided;
+                self.done = true;
+                return;
+            }
+            _ => {}
+        }
+        // Where am I on my plan? The body may not have carried out the last move (the
+        // simulator held me, or a deadline passed).
+        let mut off_plan = false;
+        if let Some((timeline, idx)) = &mut self.plan {
+            if let Some(e) = self.expect.take() {
+                if timeline.get(e).is_some_and(|p| same_pose(p, &s.pose)) {
+                    *idx = e;
+                }
+            }
+            off_plan = timeline.get(*idx).is_some_and(|h| h.distance(&s.pose) > 1.0);
+        }
+        if off_plan && !self.planning {
+            tracing::info!(id = %self.id, "off the plan; planning again");
+            self.plan = None;
+            let members = vec![self.id.to_string()];
+            self.start_round(None, vec![], members, self.rounds);
+        }
+        let msg = cape_protocol::Pose::new(
+            self.id.clone(),
+            self.pose_seq.next_seq(),
+            s.pose.x,
+            s.pose.y,
+            s.pose.theta,
+        )
+        .at_step(s.step)
+        .stamped(self.started.elapsed().as_millis() as u64);
+        if let Err(e) = link.publish_pose(&msg).await {
+            tracing::warn!(error = %e, "publishing the pose");
+        }
+        if self.method.negotiates() {
+            let actions = self.negotiator.on_own_pose(&msg, self.now());
+            self.run_actions(actions, link).await;
+        }
+        self.check_arrival(&s);
+        if self.done {
+            return;
+        }
+        self.pending = Some(s);
+        self.barrier_since = Some(Instant::now());
+    }
+
+    /// True while the agent must not decide its pending step yet.
+    fn busy(&self) -> bool {
+        let negotiating = self.method.negotiates()
+            && (self.negotiator.is_negotiating() || self.negotiator.awaiting_open());
+        negotiating || self.planning
+    }
+
+    /// In lockstep: have all live peers announced this step's pose (or has the barrier
+    /// timed out)?
+    fn poses_in(&self, step: u64) -> bool {
+        if self
+            .barrier_since
+            .is_some_and(|t| t.elapsed() >= POSE_BARRIER)
+        {
+            return true;
+        }
+        // Peers that announced the step before are stepping with me: wait for them. One
+        // that has not (parked and no longer ticked, or a live robot) is not waited for.
+        self.peers
+            .iter()
+            .filter(|(_, p)| p.alive && p.step.is_some_and(|s| s + 1 >= step))
+            .all(|(_, p)| p.step.is_some_and(|s| s >= step))
+    }
+
+    async fn try_act<B: Body>(&mut self, body: &mut B, link: &Link) -> Result<(), AgentError> {
+        let Some(s) = self.pending else {
+            return Ok(());
+        };
+        if self.lockstep && !self.poses_in(s.step) {
+            return Ok(());
+        }
+        // Let the negotiator see the step's poses before deciding (it may open now).
+        if self.method.negotiates() {
+            let actions = self.negotiator.tick(self.now());
+            self.run_actions(actions, link).await;
+        }
+        if self.busy() && self.lockstep {
+            // Negotiation happens between ticks: answer once the round is done.
+            return Ok(());
+        }
+        let (motion, moved, guarded) = self.decide(&s);
+        self.pending = None;
+        self.barrier_since = None;
+        body.command(s.step, &motion)
+            .await
+            .map_err(AgentError::Body)?;
+        if moved {
+            self.report.moved += 1;
+        }
+        if guarded {
+            self.report.guard_holds += 1;
+        }
+        if self.method.negotiates() {
+            let actions = self.negotiator.on_execution_step(guarded, self.now());
+            self.run_actions(actions, link).await;
+        }
+        Ok(())
+    }
+
+    /// The motion for a step, whether it moves, and whether the guard held it.
+    fn decide(&mut self, s: &StepStart) -> (Motion, bool, bool) {
+        let hold = |reason: &str| Motion::Hold {
+            reason: Some(reason.to_string()),
+        };
+        if self.busy() {
+            return (hold("negotiating"), false, false);
+        }
+        let Some((timeline, idx)) = &self.plan else {
+            return (hold("planning"), false, false);
+        };
+        let Some(next) = timeline.get(idx + 1).copied() else {
+            return (hold("at goal"), false, false);
+        };
+        if same_pose(&next, &s.pose) {
+            // A planned wait: stay, and advance along the timeline.
+            if let Some((_, i)) = &mut self.plan {
+                *i += 1;
+            }
+            return (hold("planned wait"), false, false);
+        }
+        let target = *idx + 1;
+        let step_ms = (1000.0 / self.fleet.world.step_hz.max(0.1)) as u64;
+        let now = self.now().0;
+        let my_step = s.step;
+        let lockstep = self.lockstep;
+        let verdict = guard::check_step(&self.fleet.vehicle, &s.pose, &next, &self.peers, |p| {
+            match (lockstep, p.step) {
+                (true, Some(ps)) => Age::Steps(my_step.saturating_sub(ps) + 1),
+                _ => Age::Millis {
+                    elapsed: now.saturating_sub(p.received_ms),
+                    step_ms,
+                },
+            }
+        });
+        match verdict {
+            Ok(()) => {
+                self.expect = Some(target);
+                (
+                Motion::Waypoint {
+                    x: next.x,
+                    y: next.y,
+                    theta: next.theta,
+                },
+                true,
+                false,
+            )
+            }
+            Err(b) => {
+                tracing::info!(id = %self.id, step = s.step, %b, "holding");
+                (hold(&b.to_string()), false, true)
+            }
+        }
+    }
+
+    /// At the start of a step: has the vehicle reached its goal? One at the exit leaves
+    /// the world (the agent stops); a parked one keeps announcing its pose until stopped.
+    fn check_arrival(&mut self, s: &StepStart) {
+        let reached = match s.status {
+            Some(VehicleStatus::Arrived) => true,
+            _ => {
+                s.pose.distance(&self.goal.pose) < 1.0
+                    && cape_planner::geom::angle_diff_deg(s.pose.theta, self.goal.pose.theta)
+                        .abs()
+                        < 1.0
+            }
+        };
+        if reached && self.report.outcome == Outcome::Stopped {
+            self.report.outcome = if self.exits {
+                Outcome::Exited
+            } else {
+                Outcome::Arrived
+            };
+            tracing::info!(id = %self.id, step = s.step, outcome = ?self.report.outcome, "goal reached");
+        }
+        if reached && self.exits && !self.lockstep {
+            self.done = true;
+        }
+    }
+}
+
+/// Two poses are the same to a micro-unit and a micro-degree.
+fn same_pose(a: &Pose, b: &Pose) -> bool {
+    a.distance(b) < 1e-6 && cape_planner::geom::angle_diff_deg(a.theta, b.theta).abs() < 1e-6
+}
+
+async fn sleep_until(start: Instant, at: Option<Millis>) {
+    match at {
+        Some(Millis(ms)) => tokio::time::sleep_until((start + Duration::from_millis(ms)).into()).await,
+        None => std::future::pending().await,
+    }
+}
+
+/// FNV-1a of a string: a stable per-agent seed component.
+fn fnv(s: &str) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in s.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}

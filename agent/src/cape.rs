@@ -1,0 +1,462 @@
+//! The CaPE round a member runs alone after a negotiation round (§1, §7.5): infer the peers'
+//! goals, derive an instruction, plan candidates in distinct homotopy classes, predict the
+//! peers' paths (conditioned on what they said), synthesize a DSL program, verify it, and
+//! hand back the verified timeline with everything the decision log needs.
+//!
+//! Plain computation: no I/O, no clock except the latency it measures. The agent runs it on
+//! a blocking thread so its loop keeps answering the network.
+
+use cape_negotiation::backend::{
+    BackendError, Goal, GoalContext, InferredGoal, InstructionContext, LanguageBackend,
+    PeerTrack, ProgramContext, Situation, Spoken, Step, UtteranceContext,
+};
+use cape_negotiation::offline::OfflineBackend;
+use cape_planner::collision::World;
+use cape_planner::dsl::{self, Limits};
+use cape_planner::fleet::{Backend, LanguageConfig, LanguageStep};
+use cape_planner::geom::{Path, Pose};
+use cape_planner::predict::{predict_peers, PeerInput};
+use cape_planner::rrt::{plan_candidates, PlanParams};
+use cape_planner::verify::{verify, PeerPath, Verified, VerifyOptions};
+use cape_protocol::{Backends, StepBackend};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// How the agent decides: the full pipeline or one of the evaluation's baselines and
+/// ablations (§10).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Method {
+    /// The full pipeline: negotiate, infer, synthesize, verify.
+    #[default]
+    Cape,
+    /// CaPE with a single candidate path (the planner's `single_path` ablation).
+    CapeSinglePath,
+    /// CaPE applying every parsable program line unchecked (the `no_verify` ablation).
+    CapeNoVerify,
+    /// Plan once with the RRT planner, never negotiate, never edit.
+    PlannerOnly,
+}
+
+impl Method {
+    /// The method's name on the command line and in results.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Cape => "cape",
+            Method::CapeSinglePath => "cape-single-path",
+            Method::CapeNoVerify => "cape-no-verify",
+            Method::PlannerOnly => "planner-only",
+        }
+    }
+
+    /// Every method, in the order results list them.
+    pub const ALL: [Method; 4] = [
+        Method::PlannerOnly,
+        Method::Cape,
+        Method::CapeSinglePath,
+        Method::CapeNoVerify,
+    ];
+
+    /// True when the agent negotiates at all.
+    pub fn negotiates(self) -> bool {
+        self != Method::PlannerOnly
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Method::ALL
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| {
+                let names: Vec<_> = Method::ALL.iter().map(|m| m.name()).collect();
+                format!("unknown method {s:?}: expected one of {}", names.join(", "))
+            })
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Why the language set cannot be built from a fleet's `[language]` table.
+#[derive(Debug, thiserror::Error)]
+pub enum LanguageSetupError {
+    /// A step asks for the OpenAI-compatible backend, which this build does not include.
+    #[error(
+        "the {step} step asks for backend \"openai\", which this build of cape-agent does not \
+         include yet; use backend = \"offline\""
+    )]
+    OpenAiNotBuilt {
+        /// The step's key in the fleet file.
+        step: &'static str,
+    },
+}
+
+/// The backend of each language step, with the offline backend to fall back on (§7: on any
+/// failure a step falls back to offline, and the decision log says why).
+#[derive(Clone)]
+pub struct Languages {
+    offline: Arc<OfflineBackend>,
+    utterance: Arc<dyn LanguageBackend>,
+    goal: Arc<dyn LanguageBackend>,
+    instruction: Arc<dyn LanguageBackend>,
+    program: Arc<dyn LanguageBackend>,
+}
+
+impl std::fmt::Debug for Languages {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Languages")
+            .field("utterance", &self.utterance.name())
+            .field("goal", &self.goal.name())
+            .field("instruction", &self.instruction.name())
+            .field("program", &self.program.name())
+            .finish()
+    }
+}
+
+impl Languages {
+    /// Every step offline.
+    pub fn offline() -> Languages {
+        let offline = Arc::new(OfflineBackend::new());
+        let dynamic: Arc<dyn LanguageBackend> = offline.clone();
+        Languages {
+            offline,
+            utterance: dynamic.clone(),
+            goal: dynamic.clone(),
+            instruction: dynamic.clone(),
+            program: dynamic,
+        }
+    }
+
+    /// The backends a fleet's `[language]` table asks for.
+    pub fn from_config(cfg: &LanguageConfig) -> Result<Languages, LanguageSetupError> {
+        for step in LanguageStep::ALL {
+            if cfg.backend_for(step) == Backend::Openai {
+                return Err(LanguageSetupError::OpenAiNotBuilt { step: step.key() });
+            }
+        }
+        Ok(Languages::offline())
+    }
+
+    /// Uses `step`'s backend with a custom one (tests and mixed set-ups).
+    pub fn with_backend(mut self, step: Step, backend: Arc<dyn LanguageBackend>) -> Languages {
+        match step {
+            Step::Utterance => self.utterance = backend,
+            Step::Goal => self.goal = backend,
+            Step::Instruction => self.instruction = backend,
+            Step::Program => self.program = backend,
+        }
+        self
+    }
+
+    fn backend(&self, step: Step) -> &Arc<dyn LanguageBackend> {
+        match step {
+            Step::Utterance => &self.utterance,
+            Step::Goal => &self.goal,
+            Step::Instruction => &self.instruction,
+            Step::Program => &self.program,
+        }
+    }
+
+    /// Tokens used by all the step backends together.
+    pub fn tokens(&self) -> u64 {
+        let mut seen: Vec<*const ()> = vec![];
+        let mut total = 0;
+        for step in [Step::Utterance, Step::Goal, Step::Instruction, Step::Program] {
+            let b = self.backend(step);
+            let ptr = Arc::as_ptr(b) as *const ();
+            if !seen.contains(&ptr) {
+                seen.push(ptr);
+                total += b.usage().total();
+            }
+        }
+        total
+    }
+
+    /// Runs `step` on its backend, falling back to offline on failure. Returns the answer
+    /// and what to log about who wrote it.
+    fn call<T>(
+        &self,
+        step: Step,
+        run: impl Fn(&dyn LanguageBackend) -> Result<T, BackendError>,
+    ) -> Result<(T, StepBackend), BackendError> {
+        let started = Instant::now();
+        let chosen = self.backend(step);
+        let mut record = StepBackend::new(chosen.name());
+        match run(chosen.as_ref()) {
+            Ok(v) => {
+                record.latency_ms = Some(started.elapsed().as_millis() as u64);
+                Ok((v, record))
+            }
+            Err(e) if chosen.name() != self.offline.name() => {
+                tracing::warn!(%step, backend = chosen.name(), error = %e, "falling back to offline");
+                let v = run(self.offline.as_ref())?;
+                record = StepBackend::new(self.offline.name());
+                record.fallback = Some(format!("{}: {e}", chosen.name()));
+                record.latency_ms = Some(started.elapsed().as_millis() as u64);
+                Ok((v, record))
+            }
+            Err(e) => Err(e),
+        }
+    }
+}
+
+/// Everything the agent knows at one moment, owned, so a round can run on another thread.
+#[derive(Debug, Clone)]
+pub struct Snapshot {
+    /// My id.
+    pub me: String,
+    /// My pose, map frame.
+    pub my_pose: Pose,
+    /// My earlier poses, oldest first.
+    pub my_history: Vec<Pose>,
+    /// My goal.
+    pub my_goal: Option<Goal>,
+    /// Every peer I know of.
+    pub peers: Vec<PeerTrack>,
+    /// The session's members in turn (priority) order, me included; just me for a round
+    /// with nobody else (the start, or an operator's instruction).
+    pub members: Vec<String>,
+    /// The negotiation round.
+    pub round: u32,
+    /// What was said, in order.
+    pub utterances: Vec<Spoken>,
+}
+
+impl Snapshot {
+    fn situation<'a>(&self, world: &'a World) -> Situation<'a> {
+        Situation {
+            me: self.me.clone(),
+            my_pose: self.my_pose,
+            my_history: self.my_history.clone(),
+            my_goal: self.my_goal.clone(),
+            peers: self.peers.clone(),
+            members: self.members.clone(),
+            round: self.round,
+            utterances: self.utterances.clone(),
+            world,
+        }
+    }
+}
+
+/// What a round produced.
+#[derive(Debug, Clone)]
+pub struct RoundPlan {
+    /// The verified timeline: entry k is my pose after k steps; entry 0 is where I am.
+    pub timeline: Vec<Pose>,
+    /// The goals inferred for my peers.
+    pub inferred: Vec<InferredGoal>,
+    /// My instruction.
+    pub instruction: String,
+    /// The program as the synthesizer wrote it.
+    pub program: String,
+    /// Who wrote each step, and any fallback.
+    pub backends: Backends,
+    /// The verifier's report.
+    pub report: Verified,
+    /// Wall time of the whole round, milliseconds.
+    pub latency_ms: f64,
+}
+
+/// Planner settings a round uses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoundSettings {
+    /// The method.
+    pub method: Method,
+    /// Candidates to look for.
+    pub k: usize,
+    /// Planner seed (the agent mixes in its id and the round so vehicles differ).
+    pub seed: u64,
+}
+
+/// Runs one CaPE round (see the module docs). Never fails: whatever goes wrong ends in a
+/// verified timeline (at worst, staying where I am) and a report that says why.
+pub fn plan_round(
+    world: &World,
+    snap: &Snapshot,
+    langs: &Languages,
+    settings: RoundSettings,
+) -> RoundPlan {
+    let started = Instant::now();
+    let situation = snap.situation(world);
+    let mut backends = Backends::default();
+    let mut notes: Vec<String> = vec![];
+    let solo = snap.members.iter().all(|m| m == &snap.me);
+    let communicate = settings.method.negotiates() && !solo;
+
+    // 1. Goals of the members (only language and poses went over the wire).
+    let inferred: Vec<InferredGoal> = if communicate {
+        match langs.call(Step::Goal, |b| {
+            b.infer_goals(&GoalContext {
+                situation: situation.clone(),
+            })
+        }) {
+            Ok((g, rec)) => {
+                backends.goal = Some(rec);
+                g
+            }
+            Err(e) => {
+                notes.push(format!("goal inference failed: {e}"));
+                vec![]
+            }
+        }
+    } else {
+        vec![]
+    };
+
+    // 2. My instruction.
+    let instruction = if communicate || !snap.utterances.is_empty() {
+        match langs.call(Step::Instruction, |b| {
+            b.instruction(&InstructionContext {
+                situation: situation.clone(),
+                inferred: inferred.clone(),
+            })
+        }) {
+            Ok((t, rec)) => {
+                backends.instruction = Some(rec);
+                t
+            }
+            Err(e) => {
+                notes.push(format!("instruction failed: {e}"));
+                String::new()
+            }
+        }
+    } else {
+        String::new()
+    };
+
+    // 3. Candidates. Members taken to stay where they are block paths like obstacles.
+    let staying: Vec<Pose> = inferred
+        .iter()
+        .filter(|g| g.goal.is_none())
+        .filter_map(|g| situation.pose_of(&g.agent))
+        .collect();
+    let candidates: Vec<Path> = match &snap.my_goal {
+        None => vec![vec![snap.my_pose]],
+        Some(goal) => {
+            let params = PlanParams {
+                k: settings.k.max(1),
+                seed: settings.seed,
+                single_path: settings.method == Method::CapeSinglePath,
+                ..PlanParams::default()
+            };
+            match plan_candidates(world, snap.my_pose, goal.pose, &staying, &params) {
+                Ok(c) => c.into_iter().map(|c| c.path).collect(),
+                Err(e) => {
+                    notes.push(format!("planner: {e}; staying put"));
+                    vec![vec![snap.my_pose]]
+                }
+            }
+        }
+    };
+
+    // 4. Peer predictions (unconditioned): members with an inferred goal follow the
+    //    planner's shortest path there; everyone else stays where they are.
+    let inputs: Vec<PeerInput> = snap
+        .peers
+        .iter()
+        .map(|p| PeerInput {
+            id: p.id.clone(),
+            pose: p.pose,
+            goal: inferred
+                .iter()
+                .find(|g| g.agent == p.id)
+                .and_then(|g| g.goal.as_ref())
+                .map(|g| g.pose),
+            path: None,
+        })
+        .collect();
+    let predicted: Vec<(String, Path)> = if communicate {
+        predict_peers(world, &inputs, settings.seed)
+            .into_iter()
+            .map(|p| (p.id, p.waypoints))
+            .collect()
+    } else {
+        snap.peers.iter().map(|p| (p.id.clone(), vec![p.pose])).collect()
+    };
+
+    // 5. The program. The offline synthesis also conditions the predictions on what was
+    //    said (§7.8); the verifier checks against those, whoever wrote the program.
+    let ctx = ProgramContext {
+        situation: situation.clone(),
+        instruction: instruction.clone(),
+        candidates: candidates.clone(),
+        predicted: predicted.clone(),
+    };
+    let (program, conditioned) = if communicate || !snap.utterances.is_empty() {
+        let synthesis = langs.offline.synthesize(&ctx);
+        let text = match langs.call(Step::Program, |b| b.program(&ctx)) {
+            Ok((t, rec)) => {
+                backends.program = Some(rec);
+                t
+            }
+            Err(e) => {
+                notes.push(format!("program synthesis failed: {e}"));
+                synthesis.text.clone()
+            }
+        };
+        (text, synthesis.predictions)
+    } else {
+        (format!("select_path(0, \"{}\")", snap.me), predicted)
+    };
+
+    // 6. Verify against the conditioned predictions.
+    let peers: Vec<PeerPath> = conditioned
+        .into_iter()
+        .map(|(id, timeline)| PeerPath {
+            id,
+            footprint: world.vehicle().footprint,
+            timeline,
+        })
+        .collect();
+    let parsed = dsl::parse(&program, Limits::default());
+    let mut report = verify(
+        world,
+        &candidates,
+        &parsed,
+        &snap.me,
+        &peers,
+        VerifyOptions {
+            no_verify: settings.method == Method::CapeNoVerify,
+        },
+    );
+    report.notes.extend(notes);
+    let mut timeline = report.timeline.clone();
+    if timeline.is_empty() {
+        timeline.push(snap.my_pose);
+    }
+    RoundPlan {
+        timeline,
+        inferred,
+        instruction,
+        program,
+        backends,
+        report,
+        latency_ms: started.elapsed().as_secs_f64() * 1000.0,
+    }
+}
+
+/// My utterance for my turn, from my backend (falling back to offline), and who wrote it.
+/// A step that fails everywhere says plainly that this member has nothing to add.
+pub fn speak(
+    world: &World,
+    snap: &Snapshot,
+    langs: &Languages,
+    my_path: Option<Path>,
+) -> (String, StepBackend) {
+    let ctx = UtteranceContext {
+        situation: snap.situation(world),
+        my_path,
+    };
+    match langs.call(Step::Utterance, |b| b.utterance(&ctx)) {
+        Ok(r) => r,
+        Err(e) => {
+            let mut rec = StepBackend::new("none");
+            rec.fallback = Some(e.to_string());
+            ("I have nothing to add.".to_string(), rec)
+        }
+    }
+}

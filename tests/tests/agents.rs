@@ -1,0 +1,233 @@
+//! Whole fleets of in-process agents over real Zenoh sessions on loopback (multicast off,
+//! OS-chosen ports), with kinematic bodies and the offline backend.
+//!
+//! Each test asserts the sessions (members and turn order), the utterances, that every
+//! vehicle reaches its goal, and the smallest gap between vehicles seen in the published
+//! poses. Timing: the bodies step at 20 Hz on the wall clock, and every wait has a generous
+//! limit; nothing asserts on how long something took.
+
+use cape_agent::Method;
+use cape_planner::fleet::Fleet;
+use cape_protocol::{encode, AgentId, SessionMsg, PROTOCOL_VERSION};
+use cape_tests::{fleet_configs, pose_key, within, InProcessFleet, Seen};
+use std::time::Duration;
+
+/// Generous: an episode takes a few seconds; a loaded CI machine may take several times that.
+const EPISODE: Duration = Duration::from_secs(120);
+
+/// A shipped fleet file with its bodies stepping at 20 Hz, or an inline fleet.
+fn fleet(file: &str, agents: Option<&str>) -> Fleet {
+    let path = fleet_configs().join(file);
+    let mut text = std::fs::read_to_string(&path).expect("fleet file");
+    text = text.replace("step_hz = 5 ", "step_hz = 20 ");
+    if let Some(agents) = agents {
+        let cut = text.find("[[agent]]").expect("agents");
+        text.truncate(cut);
+        text.push_str(agents);
+    }
+    Fleet::from_toml_str(&text, file, &fleet_configs()).expect("valid fleet")
+}
+
+/// The sessions that were opened, with their members and turn order.
+fn opens(seen: &Seen) -> Vec<cape_protocol::SessionOpen> {
+    let mut out: Vec<cape_protocol::SessionOpen> = vec![];
+    for m in &seen.sessions {
+        if let SessionMsg::Open(o) = m {
+            if !out.iter().any(|x| x.session == o.session) {
+                out.push(o.clone());
+            }
+        }
+    }
+    out
+}
+
+/// Utterances of one session, in the order they were published.
+fn utterances(seen: &Seen, session: &cape_protocol::SessionId) -> Vec<cape_protocol::Utterance> {
+    seen.sessions
+        .iter()
+        .filter_map(|m| match m {
+            SessionMsg::Utterance(u) if &u.session == session => Some(u.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Checks every completed session: members agree, utterances come in turn order, each
+/// from the member whose turn it is.
+fn assert_sessions_well_formed(seen: &Seen) {
+    for open in opens(seen) {
+        let us = utterances(seen, &open.session);
+        let mut last_turn = None;
+        for u in &us {
+            let speaker = &open.turn_order[u.turn as usize];
+            assert_eq!(&u.id, speaker, "turn {} of {} spoken by {}", u.turn, open.session, u.id);
+            assert!(last_turn < Some(u.turn), "turns out of order in {}", open.session);
+            last_turn = Some(u.turn);
+            assert!(!u.text.trim().is_empty());
+        }
+        let mut sorted = open.turn_order.clone();
+        sorted.sort();
+        assert_eq!(sorted, open.members, "turn order is a permutation of the members");
+    }
+}
+
+fn min_gap(seen: &Seen) -> f64 {
+    seen.min_gap.as_ref().map_or(f64::INFINITY, |(g, _, _)| *g)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn head_on_in_an_aisle() {
+    let f = fleet("parking_lot_2car.toml", None);
+    let separation = f.vehicle.separation;
+    let run = InProcessFleet::start(f, &[], Method::Cape).await;
+    run.wait_for_goals(&["car_1", "car_2"], EPISODE).await;
+    let (sessions, gap, decisions) = run.observer.with(|s| {
+        assert_sessions_well_formed(s);
+        (opens(s), min_gap(s), s.decisions.len())
+    });
+    let reports = run.stop().await;
+    assert!(!sessions.is_empty(), "the two cars negotiated");
+    let first = &sessions[0];
+    let ids: Vec<&str> = first.members.iter().map(|m| m.as_str()).collect();
+    assert_eq!(ids, ["car_1", "car_2"]);
+    assert!(gap > 0.0, "vehicles touched: gap {gap}");
+    assert!(
+        gap >= separation * 0.5,
+        "vehicles came within {gap:.1} of each other (separation {separation})"
+    );
+    assert!(decisions >= 2, "every member logged its decisions");
+    for r in reports.values() {
+        assert!(r.negotiations >= 1, "{} negotiated", r.id);
+        assert_eq!(r.drops.total(), 0, "{} dropped nothing", r.id);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn crossing_at_an_aisle_end() {
+    // car_1 drives east along the north aisle to the exit side; car_2 comes up the east
+    // cross aisle towards spot 4: their routes cross where the aisles meet.
+    let f = fleet(
+        "parking_lot_2car.toml",
+        Some(
+            "[[agent]]\nid = \"car_1\"\nstart = [2600, 905, 0]\ngoal = \"7\"\n\n\
+             [[agent]]\nid = \"car_2\"\nstart = [3645, 2000, -90]\ngoal = \"4\"\n",
+        ),
+    );
+    let run = InProcessFleet::start(f, &[], Method::Cape).await;
+    run.wait_for_goals(&["car_1", "car_2"], EPISODE).await;
+    let (sessions, gap) = run.observer.with(|s| {
+        assert_sessions_well_formed(s);
+        (opens(s), min_gap(s))
+    });
+    run.stop().await;
+    assert!(!sessions.is_empty(), "the crossing cars negotiated");
+    assert!(gap > 0.0, "vehicles touched: gap {gap}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn three_cars() {
+    let f = fleet("parking_lot_3car.toml", None);
+    let run = InProcessFleet::start(f, &[], Method::Cape).await;
+    run.wait_for_goals(&["car_1", "car_2", "car_3"], EPISODE).await;
+    let gap = run.observer.with(|s| {
+        assert_sessions_well_formed(s);
+        min_gap(s)
+    });
+    run.stop().await;
+    assert!(gap > 0.0, "vehicles touched: gap {gap}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_peer_killed_mid_session() {
+    let f = fleet("parking_lot_2car.toml", None);
+    let mut run = InProcessFleet::start(f, &[], Method::Cape).await;
+    // Wait for the first open, then kill car_2 at once: car_1 must finish anyway.
+    within("first session", async {
+        loop {
+            if run.observer.with(|s| !opens(s).is_empty()) {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    })
+    .await;
+    run.kill("car_2");
+    run.wait_for_goals(&["car_1"], EPISODE).await;
+    let reports = run.stop().await;
+    assert!(reports.contains_key("car_1"));
+    assert!(!reports.contains_key("car_2"), "car_2 was killed");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_peer_that_never_answers() {
+    let f = fleet("parking_lot_2car.toml", None);
+    let fleet_name = f.name.clone();
+    let run = InProcessFleet::start(f, &["car_1"], Method::Cape).await;
+    // A silent car_2: alive and announcing a pose near car_1's route, never speaking.
+    let mute = cape_tests::open_peer(&run.endpoints).await;
+    let fid = cape_protocol::FleetId::new(&fleet_name).expect("fleet");
+    let id = AgentId::new("car_2").expect("id");
+    let _token = within(
+        "token",
+        mute.liveliness().declare_token(cape_protocol::keys::alive(&fid, &id)),
+    )
+    .await
+    .expect("token");
+    let stop = tokio::sync::watch::channel(false);
+    let mut stopped = stop.1.clone();
+    let key = pose_key(&fleet_name, "car_2");
+    let m2 = mute.clone();
+    let announcer = tokio::spawn(async move {
+        let mut seq = 0;
+        while !*stopped.borrow() {
+            seq += 1;
+            let p = cape_protocol::Pose::new(id.clone(), seq, 2000.0, 1130.0, 180.0).stamped(seq);
+            let _ = m2.put(&key, encode(&p)).await;
+            tokio::select! {
+                _ = tokio::time::sleep(Duration::from_millis(50)) => {}
+                _ = stopped.changed() => {}
+            }
+        }
+    });
+    run.wait_for_goals(&["car_1"], EPISODE).await;
+    let sessions = run.observer.with(opens);
+    let _ = stop.0.send(true);
+    let _ = announcer.await;
+    run.stop().await;
+    assert!(
+        sessions.iter().any(|o| o.members.iter().any(|m| m.as_str() == "car_2")),
+        "car_1 opened a session with the silent peer"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn hostile_publishers_are_dropped_and_counted() {
+    let f = fleet("parking_lot_2car.toml", None);
+    let fleet_name = f.name.clone();
+    let run = InProcessFleet::start(f, &["car_1"], Method::Cape).await;
+    let foreign = cape_tests::open_peer(&run.endpoints).await;
+    let key = pose_key(&fleet_name, "intruder");
+    // Give the subscriptions time to meet before sending.
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let spoof = cape_protocol::Pose::new(AgentId::new("car_9").expect("id"), 1, 1300.0, 905.0, 0.0);
+    let mut bad_version = serde_json::to_value(
+        cape_protocol::Pose::new(AgentId::new("intruder").expect("id"), 2, 1300.0, 905.0, 0.0),
+    )
+    .expect("json");
+    bad_version["v"] = serde_json::json!(PROTOCOL_VERSION + 1);
+    let oversized = vec![b' '; cape_protocol::MAX_MESSAGE_BYTES + 10];
+    for _ in 0..3 {
+        within("put", foreign.put(&key, "{not json")).await.expect("put");
+        within("put", foreign.put(&key, bad_version.to_string())).await.expect("put");
+        within("put", foreign.put(&key, oversized.clone())).await.expect("put");
+        within("put", foreign.put(&key, encode(&spoof))).await.expect("put");
+    }
+    run.wait_for_goals(&["car_1"], EPISODE).await;
+    let reports = run.stop().await;
+    let d = reports["car_1"].drops;
+    assert!(d.malformed >= 3, "{d:?}");
+    assert!(d.unknown_version >= 3, "{d:?}");
+    assert!(d.oversized >= 3, "{d:?}");
+    assert!(d.spoofed >= 3, "{d:?}");
+    let _ = foreign.close().await;
+}
