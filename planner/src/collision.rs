@@ -14,10 +14,23 @@
 //! reported is the hull's distance minus that growth: never more than the true clearance, and
 //! less by at most a few hundredths of a unit at the default sub-step turn. For a step that
 //! does not turn the hull is exact.
+//!
+//! # Fast accepts
+//! [`World::step_is_safe`] and [`World::check_path`] first ask a coarse clearance grid (built
+//! once per world, on first use, and shared by clones): a lower bound on the distance from
+//! every cell to the nearest map obstacle or the boundary. When the footprint swept along the
+//! step stays well inside cells that are far from everything, the exact hull test is
+//! skipped. The answer is the same as the exact test's; only the time differs.
+//!
+//! # Other vehicles
+//! [`World::with_vehicles`] adds vehicles standing still as obstacles that the footprint must
+//! keep `separation` from (instead of the safety margin), for planners that treat peers as
+//! obstacles.
 
 use crate::geom::{Footprint, Point, Pose, VehicleParams};
 use crate::map::Map;
 use nalgebra::Vector2;
+use std::sync::{Arc, OnceLock};
 
 /// The largest turn, degrees, of one sub-step when bounding a swept footprint.
 pub const MAX_SUBSTEP_TURN_DEG: f64 = 10.0;
@@ -36,7 +49,10 @@ pub enum Nearest {
     Nothing,
     /// The map boundary.
     Boundary,
-    /// The obstacle with this index in [`Map::obstacles`].
+    /// The obstacle with this index in [`Map::obstacles`]; an index past the map's obstacles
+    /// is the other vehicle with index `i - map.obstacles.len()` in the list given to
+    /// [`World::with_vehicles`] (or the extra obstacle given to
+    /// [`World::with_extra_obstacles`]).
     Obstacle(usize),
 }
 
@@ -65,6 +81,21 @@ struct Solid {
     polygon: Vec<Point>,
     aabb: Aabb,
     convex: bool,
+    /// Subtracted from the measured gap: the gap this solid requires minus the safety
+    /// margin (0 for map obstacles, `separation - safety_margin` for other vehicles), so one
+    /// comparison against the margin checks both.
+    offset: f64,
+}
+
+impl Solid {
+    fn new(polygon: Vec<Point>, offset: f64) -> Solid {
+        Solid {
+            aabb: Aabb::of(&polygon),
+            convex: is_convex(&polygon),
+            polygon,
+            offset,
+        }
+    }
 }
 
 /// An axis-aligned box `[min, max]` in the map frame.
@@ -87,16 +118,16 @@ impl Aabb {
         Aabb { min, max }
     }
 
-    /// The gap between two boxes (0 when they overlap), a lower bound on the gap between
-    /// anything inside them.
-    fn gap(&self, other: &Aabb) -> f64 {
+    /// True when the gap between the boxes is at least `d` (so is the gap between anything
+    /// inside them).
+    fn gap_at_least(&self, other: &Aabb, d: f64) -> bool {
         let dx = (other.min.x - self.max.x)
             .max(self.min.x - other.max.x)
             .max(0.0);
         let dy = (other.min.y - self.max.y)
             .max(self.min.y - other.max.y)
             .max(0.0);
-        dx.hypot(dy)
+        d <= 0.0 || dx * dx + dy * dy >= d * d
     }
 }
 
@@ -107,7 +138,13 @@ impl Aabb {
 pub struct World {
     map: Map,
     vehicle: VehicleParams,
+    /// The map's obstacles, in map order.
     solids: Vec<Solid>,
+    /// Obstacles added after the map (other vehicles), after the map's in index order.
+    extra: Vec<Solid>,
+    /// The coarse clearance grid of the map's obstacles and boundary, built on first use
+    /// and shared by every clone and every [`World::with_vehicles`] of this world.
+    grid: Arc<OnceLock<Option<ClearanceGrid>>>,
 }
 
 impl World {
@@ -116,17 +153,65 @@ impl World {
         let solids = map
             .obstacles
             .iter()
-            .map(|o| Solid {
-                aabb: Aabb::of(&o.polygon),
-                convex: is_convex(&o.polygon),
-                polygon: o.polygon.clone(),
-            })
+            .map(|o| Solid::new(o.polygon.clone(), 0.0))
             .collect();
         World {
             map: map.clone(),
             vehicle,
             solids,
+            extra: Vec::new(),
+            grid: Arc::new(OnceLock::new()),
         }
+    }
+
+    /// This world plus other vehicles (this world's footprint) standing still at `poses`:
+    /// every check then also keeps the footprint at least `separation` away from theirs.
+    /// In a [`Nearest::Obstacle`] the vehicle `j` of `poses` has index
+    /// `map.obstacles.len() + j` (after any extra obstacles this world already had).
+    /// Non-finite poses are skipped.
+    pub fn with_vehicles(&self, poses: &[Pose]) -> World {
+        let fp = self.vehicle.footprint;
+        let polygons: Vec<Vec<Point>> = poses
+            .iter()
+            .filter(|p| p.is_finite())
+            .map(|p| fp.corners(p).to_vec())
+            .collect();
+        self.with_extra_obstacles(&polygons, self.vehicle.separation)
+    }
+
+    /// This world plus extra obstacles (simple polygons, map frame) that the footprint must
+    /// keep at least `gap` map units from. The map's own obstacles keep the safety margin.
+    /// Polygons with fewer than one vertex or non-finite coordinates are skipped.
+    pub fn with_extra_obstacles(&self, polygons: &[Vec<Point>], gap: f64) -> World {
+        let offset = if gap.is_finite() {
+            gap - self.vehicle.safety_margin
+        } else {
+            0.0
+        };
+        let mut w = self.clone();
+        w.extra.extend(
+            polygons
+                .iter()
+                .filter(|p| !p.is_empty() && p.iter().all(|q| q.x.is_finite() && q.y.is_finite()))
+                .map(|p| Solid::new(p.clone(), offset)),
+        );
+        w
+    }
+
+    /// Every obstacle this world checks, in [`Nearest::Obstacle`] index order: the map's
+    /// obstacles, then the extra ones; each with the smallest gap the footprint must keep
+    /// from it (the safety margin, or `separation` for other vehicles).
+    pub fn obstacle_shapes(&self) -> impl Iterator<Item = (&[Point], f64)> + '_ {
+        let margin = self.vehicle.safety_margin;
+        self.solids
+            .iter()
+            .chain(self.extra.iter())
+            .map(move |s| (s.polygon.as_slice(), margin + s.offset))
+    }
+
+    /// How many extra obstacles (other vehicles) were added to the map's.
+    pub fn extra_obstacle_count(&self) -> usize {
+        self.extra.len()
     }
 
     /// The map this world was built from.
@@ -147,7 +232,10 @@ impl World {
             Nearest::Boundary => "map boundary".to_string(),
             Nearest::Obstacle(i) => match self.map.obstacles.get(i) {
                 Some(o) => format!("obstacle {}", o.name),
-                None => format!("obstacle #{i}"),
+                None => match i.checked_sub(self.map.obstacles.len()) {
+                    Some(j) if j < self.extra.len() => format!("other vehicle #{j}"),
+                    _ => format!("obstacle #{i}"),
+                },
             },
         }
     }
@@ -211,45 +299,122 @@ impl World {
             )
     }
 
-    /// The swept clearance; with `stop_below`, returns as soon as a gap below it is found.
+    /// The swept clearance; with `stop_below`, returns as soon as a gap below it is found,
+    /// and may report any value of at least `stop_below` when the gap is at least that.
     fn sweep(&self, a: &Pose, b: &Pose, stop_below: Option<f64>) -> Clearance {
+        let stop = stop_below.filter(|s| s.is_finite());
+        // Fast answers from the grid about the map's obstacles and boundary.
+        let accel = match stop {
+            Some(_) if a.is_finite() && b.is_finite() => self.grid(),
+            _ => None,
+        };
+        let mut straight_ok = false;
+        let mut by_pieces = accel.is_some();
+        if let (Some(g), Some(s)) = (accel, stop) {
+            let verdict = match self.straight_verdict(g, a, b, s) {
+                Some(v) => {
+                    by_pieces = false;
+                    v
+                }
+                None => {
+                    if self.grid_rejects(g, a, b, s) {
+                        Verdict::Unsafe
+                    } else {
+                        Verdict::Unknown
+                    }
+                }
+            };
+            match verdict {
+                // Proven unsafe; the caller only compares with `stop`.
+                Verdict::Unsafe => {
+                    return Clearance {
+                        distance: 0.0,
+                        nearest: Nearest::Nothing,
+                    }
+                }
+                Verdict::Safe if self.extra.is_empty() => {
+                    return Clearance {
+                        distance: s,
+                        nearest: Nearest::Nothing,
+                    }
+                }
+                Verdict::Safe => straight_ok = true,
+                Verdict::Unknown => {}
+            }
+        }
         let fp = &self.vehicle.footprint;
         let radius = fp.circumradius();
         let turn = crate::geom::angle_diff_deg(b.theta, a.theta).abs();
         let pieces = (turn / MAX_SUBSTEP_TURN_DEG).ceil().max(1.0) as usize;
-        let half_turn = (turn / pieces as f64).to_radians() * 0.5;
-        let growth = radius * (1.0 - half_turn.cos()) + radius * half_turn.powi(3) / 6.0;
+        let growth = radius_growth(radius, turn / pieces as f64);
         let mut best = Clearance {
             distance: f64::INFINITY,
             nearest: Nearest::Nothing,
         };
-        let mut prev = fp.corners(a);
+        let mut prev_pose = *a;
         for i in 1..=pieces {
             let next_pose = if i == pieces {
                 *b
             } else {
                 a.lerp(b, i as f64 / pieces as f64)
             };
-            let next = fp.corners(&next_pose);
-            let mut pts = [Point::origin(); 8];
-            pts[..4].copy_from_slice(&prev);
-            pts[4..].copy_from_slice(&next);
-            let hull = convex_hull(&pts);
-            let c = self.hull_clearance(&hull, growth, best.distance);
+            let static_ok = straight_ok
+                || match (accel, stop) {
+                    (Some(g), Some(s)) if by_pieces => {
+                        self.grid_accepts_piece(g, &prev_pose, &next_pose, s, growth)
+                    }
+                    _ => false,
+                };
+            if static_ok && self.extra.is_empty() {
+                prev_pose = next_pose;
+                continue;
+            }
+            let mut buf = [Point::origin(); 16];
+            let hull = swept_hull(fp, &prev_pose, &next_pose, &mut buf);
+            let c = if static_ok {
+                let mut c = self.solids_clearance(
+                    hull,
+                    growth,
+                    best.distance,
+                    stop,
+                    &self.extra,
+                    self.solids.len(),
+                    false,
+                );
+                if c.distance > stop.unwrap_or(f64::INFINITY) {
+                    // The static part is only known to be at least `stop`.
+                    c.distance = stop.unwrap_or(f64::INFINITY);
+                }
+                c
+            } else {
+                self.hull_clearance(hull, growth, best.distance, stop)
+            };
             if c.distance < best.distance {
                 best = c;
-                if stop_below.is_some_and(|s| best.distance < s) {
+                if stop.is_some_and(|s| best.distance < s) {
                     return best;
                 }
             }
-            prev = next;
+            prev_pose = next_pose;
+        }
+        if best.distance == f64::INFINITY {
+            if let Some(s) = stop {
+                best.distance = s;
+            }
         }
         best
     }
 
     /// Clearance of a convex hull grown by `growth`; obstacles whose box is further than
-    /// `best` are not measured.
-    fn hull_clearance(&self, hull: &[Point], growth: f64, mut best: f64) -> Clearance {
+    /// `best` are not measured. With `stop`, obstacles proven at least `stop` away are not
+    /// measured either (the result is then only exact below `stop`).
+    fn hull_clearance(
+        &self,
+        hull: &[Point],
+        growth: f64,
+        mut best: f64,
+        stop: Option<f64>,
+    ) -> Clearance {
         let mut nearest = Nearest::Nothing;
         let (w, h) = (self.map.width, self.map.height);
         let boundary = hull
@@ -261,23 +426,624 @@ impl World {
             best = boundary;
             nearest = Nearest::Boundary;
         }
-        let aabb = Aabb::of(hull);
-        for (i, s) in self.solids.iter().enumerate() {
-            if aabb.gap(&s.aabb) - growth >= best {
-                continue;
-            }
-            let d = (polygon_distance(hull, &s.polygon, s.convex) - growth).max(0.0);
-            if d < best {
-                best = d;
-                nearest = Nearest::Obstacle(i);
-                if best == 0.0 {
-                    break;
-                }
+        if stop.is_some_and(|s| best < s) {
+            return Clearance {
+                distance: best,
+                nearest,
+            };
+        }
+        let c = self.solids_clearance(hull, growth, best, stop, &self.solids, 0, true);
+        if c.distance < best {
+            best = c.distance;
+            nearest = c.nearest;
+        }
+        if best > 0.0 && !self.extra.is_empty() && !stop.is_some_and(|s| best < s) {
+            let c = self.solids_clearance(
+                hull,
+                growth,
+                best,
+                stop,
+                &self.extra,
+                self.solids.len(),
+                false,
+            );
+            if c.distance < best {
+                best = c.distance;
+                nearest = c.nearest;
             }
         }
         Clearance {
             distance: best,
             nearest,
+        }
+    }
+
+    /// Clearance of a grown convex hull to `solids` (whose first has obstacle index `base`);
+    /// solids whose box is further than `best` are not measured, nor (with `stop`) convex
+    /// solids a separating axis proves at least `stop` away. `binned` says `solids` are the
+    /// map's (so the grid's bins index them). Reports `best` and [`Nearest::Nothing`] when
+    /// none is closer.
+    fn solids_clearance(
+        &self,
+        hull: &[Point],
+        growth: f64,
+        best: f64,
+        stop: Option<f64>,
+        solids: &[Solid],
+        base: usize,
+        binned: bool,
+    ) -> Clearance {
+        let mut acc = Clearance {
+            distance: best,
+            nearest: Nearest::Nothing,
+        };
+        let aabb = Aabb::of(hull);
+        // The map's obstacles near the hull, through the bins, when the question is local.
+        if binned {
+            if let (Some(st), Some(g)) = (stop, self.grid.get().and_then(|g| g.as_ref())) {
+                let used = g.bins.for_each_near(&aabb, st + growth, |i| {
+                    !self.one_solid(hull, &aabb, growth, stop, &solids[i], base + i, &mut acc)
+                });
+                if used.is_some() {
+                    return acc;
+                }
+            }
+        }
+        for (i, s) in solids.iter().enumerate() {
+            if self.one_solid(hull, &aabb, growth, stop, s, base + i, &mut acc) {
+                break;
+            }
+        }
+        acc
+    }
+
+    /// Measures one solid into `acc`; true when the search can stop (touching, or below
+    /// `stop`).
+    #[allow(clippy::too_many_arguments)]
+    fn one_solid(
+        &self,
+        hull: &[Point],
+        aabb: &Aabb,
+        growth: f64,
+        stop: Option<f64>,
+        s: &Solid,
+        index: usize,
+        acc: &mut Clearance,
+    ) -> bool {
+        let best = acc.distance;
+        if aabb.gap_at_least(&s.aabb, best + growth + s.offset) {
+            return false;
+        }
+        if let Some(st) = stop {
+            let need = st.min(best) + growth + s.offset;
+            if s.convex && need > 0.0 && separated_by_at_least(hull, &s.polygon, need) {
+                return false;
+            }
+        }
+        let d = (polygon_distance(hull, &s.polygon, s.convex) - growth - s.offset).max(0.0);
+        if d < best {
+            acc.distance = d;
+            acc.nearest = Nearest::Obstacle(index);
+            return d == 0.0 || stop.is_some_and(|st| d < st);
+        }
+        false
+    }
+
+    /// A cheap lower bound on the distance from the point `p` to the nearest map obstacle
+    /// or the boundary (from the coarse grid; other vehicles are not counted). `None` when
+    /// the grid has nothing to say (outside the map, or no grid).
+    pub(crate) fn static_distance_hint(&self, p: &Point) -> Option<f64> {
+        let g = self.grid()?;
+        g.at(p).map(|d| d - g.half_diag)
+    }
+
+    /// The clearance grid of the map's obstacles, built on first use.
+    fn grid(&self) -> Option<&ClearanceGrid> {
+        self.grid
+            .get_or_init(|| ClearanceGrid::build(&self.map, &self.vehicle, &self.solids))
+            .as_ref()
+    }
+
+    /// What the grid proves about the footprint swept from `a` to `b` keeping at least
+    /// `needed` from the map's obstacles and the boundary: `Some(true)` it does, `Some(false)`
+    /// it does not (so the step is unsafe whatever else is in the world), `None` unknown.
+    #[cfg(test)]
+    fn grid_verdict(&self, a: &Pose, b: &Pose, needed: f64) -> Option<bool> {
+        let g = self.grid()?;
+        if self.grid_rejects(g, a, b, needed) {
+            return Some(false);
+        }
+        let radius = self.vehicle.footprint.circumradius();
+        let turn = crate::geom::angle_diff_deg(b.theta, a.theta).abs();
+        let pieces = (turn / MAX_SUBSTEP_TURN_DEG).ceil().max(1.0) as usize;
+        let growth = radius_growth(radius, turn / pieces as f64);
+        let mut prev = *a;
+        for i in 1..=pieces {
+            let next = if i == pieces {
+                *b
+            } else {
+                a.lerp(b, i as f64 / pieces as f64)
+            };
+            if !self.grid_accepts_piece(g, &prev, &next, needed, growth) {
+                return None;
+            }
+            prev = next;
+        }
+        Some(true)
+    }
+
+    /// For a step that does not turn and moves along its heading (or not at all), the grid's
+    /// verdict from one walk along the centre line (see `grid_rejects` and
+    /// `grid_accepts_piece` for why each answer holds); `None` for any other step.
+    fn straight_verdict(
+        &self,
+        grid: &ClearanceGrid,
+        a: &Pose,
+        b: &Pose,
+        needed: f64,
+    ) -> Option<Verdict> {
+        if crate::geom::angle_diff_deg(b.theta, a.theta) != 0.0 {
+            return None;
+        }
+        let fp = &self.vehicle.footprint;
+        let (half_l, half_w) = (0.5 * fp.length, 0.5 * fp.width);
+        let (s, c) = a.theta.to_radians().sin_cos();
+        let u = Vector2::new(c, s);
+        let motion = b.point() - a.point();
+        let along = motion.dot(&u);
+        let across = motion.x * u.y - motion.y * u.x;
+        if across.abs() > 1e-9 * (1.0 + along.abs()) {
+            return None;
+        }
+        // Walk from the back of the first footprint to the front of the last, along u
+        // (or -u when driving backwards).
+        let dir = if along < 0.0 { -u } else { u };
+        let len = along.abs();
+        let start = a.point() - dir * half_l;
+        let total = len + 2.0 * half_l;
+        let spine = (half_l - half_w).max(0.0);
+        let (spine_lo, spine_hi) = (half_l - spine, half_l + len + spine);
+        let reject = half_w + needed;
+        let accept = half_w + needed + 1.0;
+        Some(grid.walk(&start, &dir, total, (spine_lo, spine_hi), reject, accept))
+    }
+
+    /// True when the grid proves the step from `a` to `b` comes nearer than `needed` to a
+    /// map obstacle or the boundary. The footprint always covers the disk of radius w/2
+    /// around every point of its spine (the centre line, shortened by w/2 at each end), so a
+    /// spine point nearer than w/2 + needed at either end, or a centre on the way that near,
+    /// proves it.
+    fn grid_rejects(&self, grid: &ClearanceGrid, a: &Pose, b: &Pose, needed: f64) -> bool {
+        let fp = &self.vehicle.footprint;
+        let (half_l, half_w) = (0.5 * fp.length, 0.5 * fp.width);
+        let spine = (half_l - half_w).max(0.0);
+        let reject = half_w + needed;
+        let motion = b.point() - a.point();
+        let len = motion.norm();
+        let spine_below = |p: &Pose| {
+            let (s, c) = p.theta.to_radians().sin_cos();
+            let u = Vector2::new(c, s);
+            grid.segment_below(&(p.point() - u * spine), &u, 2.0 * spine, reject)
+        };
+        spine_below(b)
+            || (len > 1e-9 && grid.segment_below(&a.point(), &(motion / len), len, reject))
+            || spine_below(a)
+    }
+
+    /// True when the grid proves one piece of a step (turning at most
+    /// [`MAX_SUBSTEP_TURN_DEG`]) keeps at least `needed` (plus the exact test's `growth`
+    /// and a hair) from the map's obstacles and the boundary. Over the piece the footprint
+    /// stays within `w/2 + (l/2)|sin ψ| + l sin(δ/4)` of the piece's centre segment
+    /// extended by `(l/2)|cos ψ|` (ψ the angle between the motion and the piece's middle
+    /// heading, δ the piece's turn); see `ClearanceGrid`.
+    fn grid_accepts_piece(
+        &self,
+        grid: &ClearanceGrid,
+        p0: &Pose,
+        p1: &Pose,
+        needed: f64,
+        growth: f64,
+    ) -> bool {
+        let fp = &self.vehicle.footprint;
+        let (half_l, half_w) = (0.5 * fp.length, 0.5 * fp.width);
+        let turn = crate::geom::angle_diff_deg(p1.theta, p0.theta);
+        let wobble = fp.length * (0.25 * turn.abs().to_radians()).sin();
+        let mid = (p0.theta + 0.5 * turn).to_radians();
+        let u = Vector2::new(mid.cos(), mid.sin());
+        let seg = p1.point() - p0.point();
+        let seg_len = seg.norm();
+        let (dir, radius, extend) = if seg_len <= 1e-9 {
+            (u, half_w + wobble, half_l)
+        } else {
+            let m = seg / seg_len;
+            let cos = m.dot(&u).abs().min(1.0);
+            let sin = (m.x * u.y - m.y * u.x).abs().min(1.0);
+            (m, half_w + half_l * sin + wobble, half_l * cos)
+        };
+        // A hair more than needed, so the grid never accepts what the exact (slightly
+        // conservative) hull test would reject.
+        let accept = needed + 1.0 + growth;
+        let start = p0.point() - dir * extend;
+        grid.segment_at_least(&start, &dir, seg_len + 2.0 * extend, radius + accept)
+    }
+}
+
+/// What the grid proves about a step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Verdict {
+    /// Keeps the distance from the map's obstacles and the boundary.
+    Safe,
+    /// Comes nearer than the distance.
+    Unsafe,
+    /// Not proven either way.
+    Unknown,
+}
+
+/// The convex hull of the footprints at `p0` and `p1`, written to `buf`. A step that does
+/// not turn and moves along (or not at all) its heading gives the one long rectangle
+/// directly; anything else goes through the general hull.
+fn swept_hull<'b>(fp: &Footprint, p0: &Pose, p1: &Pose, buf: &'b mut [Point; 16]) -> &'b [Point] {
+    let motion = p1.point() - p0.point();
+    let len = motion.norm();
+    if crate::geom::angle_diff_deg(p1.theta, p0.theta) == 0.0 {
+        let (s, c) = p0.theta.to_radians().sin_cos();
+        let u = Vector2::new(c, s);
+        let across = (motion.x * u.y - motion.y * u.x).abs();
+        if across <= 1e-9 * (1.0 + len) {
+            let along = motion.dot(&u);
+            let centre = p0.point() + motion * 0.5;
+            let half = 0.5 * (fp.length + along.abs());
+            let fwd = u * half;
+            let side = Vector2::new(-s, c) * (0.5 * fp.width);
+            buf[0] = centre + fwd - side;
+            buf[1] = centre + fwd + side;
+            buf[2] = centre - fwd + side;
+            buf[3] = centre - fwd - side;
+            return &buf[..4];
+        }
+    }
+    let mut pts = [Point::origin(); 8];
+    pts[..4].copy_from_slice(&fp.corners(p0));
+    pts[4..].copy_from_slice(&fp.corners(p1));
+    let n = convex_hull_into(&mut pts, buf);
+    &buf[..n]
+}
+
+/// The growth the exact test subtracts for a sub-step turning `turn_deg` (see the module
+/// docs).
+fn radius_growth(radius: f64, turn_deg: f64) -> f64 {
+    let h = turn_deg.to_radians() * 0.5;
+    radius * (1.0 - h.cos()) + radius * h.powi(3) / 6.0
+}
+
+/// True when a separating axis (an edge normal of either convex polygon) shows the two at
+/// least `gap` apart: a cheap proof, which may fail even when they are that far apart.
+fn separated_by_at_least(a: &[Point], b: &[Point], gap: f64) -> bool {
+    let gap2 = gap * gap;
+    for poly in [a, b] {
+        let n = poly.len();
+        for i in 0..n {
+            let e = poly[(i + 1) % n] - poly[i];
+            let axis = Vector2::new(-e.y, e.x);
+            let (amin, amax) = project(a, &axis);
+            let (bmin, bmax) = project(b, &axis);
+            let g = (bmin - amax).max(amin - bmax);
+            if g > 0.0 && g * g >= gap2 * axis.norm_squared() {
+                return true;
+            }
+        }
+    }
+    false
+}
+
+/// The map's obstacles in square tiles: each tile lists the obstacles whose box, grown by
+/// `reach`, overlaps it. A query visits the tiles its box overlaps and measures each
+/// obstacle once (in the first visited tile the obstacle is listed in).
+#[derive(Clone, Default)]
+struct Bins {
+    tile: f64,
+    nx: usize,
+    ny: usize,
+    reach: f64,
+    cells: Vec<Vec<u32>>,
+    /// Per obstacle: its first tile column and row.
+    first: Vec<(usize, usize)>,
+}
+
+impl Bins {
+    const TILE: f64 = 400.0;
+
+    fn build(width: f64, height: f64, solids: &[Solid], reach: f64) -> Bins {
+        let tile = Self::TILE.max((width * height / 1.0e5).sqrt());
+        let nx = (width / tile).ceil().clamp(1.0, 1.0e5) as usize;
+        let ny = (height / tile).ceil().clamp(1.0, 1.0e5) as usize;
+        let mut cells = vec![Vec::new(); nx * ny];
+        let mut first = Vec::with_capacity(solids.len());
+        let clamp = |v: f64, n: usize| ((v / tile).floor().max(0.0) as usize).min(n - 1);
+        for (k, s) in solids.iter().enumerate() {
+            let (i0, i1) = (
+                clamp(s.aabb.min.x - reach, nx),
+                clamp(s.aabb.max.x + reach, nx),
+            );
+            let (j0, j1) = (
+                clamp(s.aabb.min.y - reach, ny),
+                clamp(s.aabb.max.y + reach, ny),
+            );
+            first.push((i0, j0));
+            for j in j0..=j1 {
+                for i in i0..=i1 {
+                    cells[j * nx + i].push(k as u32);
+                }
+            }
+        }
+        Bins {
+            tile,
+            nx,
+            ny,
+            reach,
+            cells,
+            first,
+        }
+    }
+
+    /// Calls `f` with every obstacle that may be within `within` of `aabb`, each once,
+    /// until `f` returns false. `None` (and nothing called) when `within` is beyond what
+    /// the bins were built for.
+    fn for_each_near(
+        &self,
+        aabb: &Aabb,
+        within: f64,
+        mut f: impl FnMut(usize) -> bool,
+    ) -> Option<()> {
+        if !(within <= self.reach) || !aabb.min.x.is_finite() || !aabb.max.y.is_finite() {
+            return None;
+        }
+        let clamp = |v: f64, n: usize| ((v / self.tile).floor().max(0.0) as usize).min(n - 1);
+        let (qi0, qi1) = (clamp(aabb.min.x, self.nx), clamp(aabb.max.x, self.nx));
+        let (qj0, qj1) = (clamp(aabb.min.y, self.ny), clamp(aabb.max.y, self.ny));
+        for j in qj0..=qj1 {
+            for i in qi0..=qi1 {
+                for &k in &self.cells[j * self.nx + i] {
+                    let (si, sj) = self.first[k as usize];
+                    if i == si.max(qi0) && j == sj.max(qj0) && !f(k as usize) {
+                        return Some(());
+                    }
+                }
+            }
+        }
+        Some(())
+    }
+}
+
+/// A coarse grid over the map holding the distance from each cell's centre to the nearest
+/// map obstacle or the map boundary (capped: a value at the cap means "at least the cap"),
+/// so any point of a cell is within half a cell diagonal of it either way.
+///
+/// A footprint translating without turning, heading `u`, centre moving along a segment with
+/// direction `m`, stays within `w/2 + (l/2)|sin φ|` of the centre's segment extended by
+/// `(l/2)|cos φ|` at both ends (φ the angle between `u` and `m`): write a footprint point as
+/// `c + α (l/2) u + β (w/2) n` with `|α|, |β| ≤ 1` and split `u` along and across `m`. A
+/// heading that varies by at most `δ/2` around `u` moves a point by at most `l sin(δ/4)`
+/// more. So when every point of that extended segment is at least `radius + needed` from
+/// the obstacles, so is the swept footprint.
+#[derive(Clone)]
+struct ClearanceGrid {
+    cell: f64,
+    inv_cell: f64,
+    half_diag: f64,
+    /// The map's obstacles binned by area, for local queries.
+    bins: Bins,
+    nx: usize,
+    ny: usize,
+    width: f64,
+    height: f64,
+    dist: Vec<f32>,
+}
+
+impl std::fmt::Debug for ClearanceGrid {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ClearanceGrid")
+            .field("cell", &self.cell)
+            .field("nx", &self.nx)
+            .field("ny", &self.ny)
+            .finish_non_exhaustive()
+    }
+}
+
+impl ClearanceGrid {
+    /// Most cells a grid may have; a larger map gets coarser cells.
+    const MAX_CELLS: f64 = 2.0e6;
+
+    fn build(map: &Map, vehicle: &VehicleParams, solids: &[Solid]) -> Option<ClearanceGrid> {
+        let (w, h) = (map.width, map.height);
+        if !(w.is_finite() && h.is_finite() && w > 0.0 && h > 0.0) {
+            return None;
+        }
+        let fp = &vehicle.footprint;
+        let radius = fp.circumradius();
+        if !(radius.is_finite() && vehicle.safety_margin.is_finite()) {
+            return None;
+        }
+        let mut cell = (fp.width.min(fp.length) / 8.0).max(1.0);
+        if !cell.is_finite() {
+            return None;
+        }
+        cell = cell.max((w * h / Self::MAX_CELLS).sqrt());
+        let nx = (w / cell).ceil().max(1.0) as usize;
+        let ny = (h / cell).ceil().max(1.0) as usize;
+        let half_diag = cell * std::f64::consts::FRAC_1_SQRT_2;
+        // Nothing asks for more than the circumradius plus the margin plus sampling slack.
+        let cap = radius + vehicle.safety_margin.max(0.0) + 4.0 * cell;
+        let centre =
+            |i: usize, j: usize| Point::new((i as f64 + 0.5) * cell, (j as f64 + 0.5) * cell);
+        let mut dist = vec![0.0f32; nx * ny];
+        for j in 0..ny {
+            for i in 0..nx {
+                let c = centre(i, j);
+                let d = c.x.min(c.y).min(w - c.x).min(h - c.y);
+                dist[j * nx + i] = d.min(cap) as f32;
+            }
+        }
+        for s in solids {
+            let reach = cap + half_diag;
+            let i0 = ((s.aabb.min.x - reach) / cell).floor().max(0.0) as usize;
+            let j0 = ((s.aabb.min.y - reach) / cell).floor().max(0.0) as usize;
+            let i1 = (((s.aabb.max.x + reach) / cell).ceil().max(0.0) as usize).min(nx);
+            let j1 = (((s.aabb.max.y + reach) / cell).ceil().max(0.0) as usize).min(ny);
+            for j in j0..j1 {
+                for i in i0..i1 {
+                    let k = j * nx + i;
+                    let c = centre(i, j);
+                    let d = if contains(&s.polygon, &c) {
+                        0.0
+                    } else {
+                        let n = s.polygon.len();
+                        (0..n)
+                            .map(|e| {
+                                point_segment_distance(&c, &s.polygon[e], &s.polygon[(e + 1) % n])
+                            })
+                            .fold(f64::INFINITY, f64::min)
+                    };
+                    if (d as f32) < dist[k] {
+                        dist[k] = d as f32;
+                    }
+                }
+            }
+        }
+        let bins = Bins::build(w, h, solids, vehicle.safety_margin.max(0.0) + 8.0);
+        Some(ClearanceGrid {
+            cell,
+            inv_cell: 1.0 / cell,
+            bins,
+            // f32 rounding is covered by a little extra slack.
+            half_diag: half_diag + 1e-3 + cap * 1e-6,
+            nx,
+            ny,
+            width: w,
+            height: h,
+            dist,
+        })
+    }
+
+    /// The stored distance of the cell holding `p`; `None` outside the map.
+    fn at(&self, p: &Point) -> Option<f64> {
+        self.cell_at(p.x, p.y)
+    }
+
+    /// The stored distance of the cell holding (x, y), `None` outside the map.
+    #[inline]
+    fn cell_at(&self, x: f64, y: f64) -> Option<f64> {
+        if !(x >= 0.0 && y >= 0.0 && x < self.width && y < self.height) {
+            return None;
+        }
+        let i = ((x * self.inv_cell) as usize).min(self.nx - 1);
+        let j = ((y * self.inv_cell) as usize).min(self.ny - 1);
+        Some(f64::from(self.dist[j * self.nx + i]))
+    }
+
+    /// True when every point of the segment from `p0`, along unit `dir`, of length `len`,
+    /// is provably at least `needed` from the obstacles and the boundary. Sphere tracing: a
+    /// point with lower bound `d` proves every point within `d - needed` of it, so the walk
+    /// jumps that far; where the spare distance is under half a cell it gives up (not
+    /// proven).
+    fn segment_at_least(&self, p0: &Point, dir: &Vector2<f64>, len: f64, needed: f64) -> bool {
+        if !(len.is_finite() && needed.is_finite()) {
+            return false;
+        }
+        let min_jump = 0.5 * self.cell;
+        let mut t = 0.0;
+        loop {
+            let (x, y) = (p0.x + dir.x * t, p0.y + dir.y * t);
+            let Some(d) = self.cell_at(x, y) else {
+                return false;
+            };
+            let spare = d - self.half_diag - needed;
+            if spare < min_jump {
+                return false;
+            }
+            if t >= len {
+                return true;
+            }
+            // Everything up to t + spare is proven; the next point to look at is there.
+            t = (t + spare).min(len);
+        }
+    }
+
+    /// One walk along a straight step's centre line from `p0` along unit `dir`, `len` long:
+    /// `Unsafe` when a point at a parameter within `spine` is provably nearer than `reject`
+    /// (the footprint covers the disk of radius w/2 round it), `Safe` when every point is
+    /// provably at least `accept` away, else `Unknown`.
+    fn walk(
+        &self,
+        p0: &Point,
+        dir: &Vector2<f64>,
+        len: f64,
+        spine: (f64, f64),
+        reject: f64,
+        accept: f64,
+    ) -> Verdict {
+        if !(len.is_finite() && reject.is_finite() && accept.is_finite()) {
+            return Verdict::Unknown;
+        }
+        let min_jump = 0.5 * self.cell;
+        let mut proven = true;
+        let mut t = 0.0;
+        loop {
+            let (x, y) = (p0.x + dir.x * t, p0.y + dir.y * t);
+            let in_spine = t >= spine.0 && t <= spine.1;
+            let d = match self.cell_at(x, y) {
+                Some(d) => d,
+                None if in_spine => return Verdict::Unsafe,
+                None => {
+                    proven = false;
+                    -self.half_diag
+                }
+            };
+            if in_spine && d + self.half_diag < reject {
+                return Verdict::Unsafe;
+            }
+            let spare = d - self.half_diag - accept;
+            if spare < min_jump {
+                proven = false;
+            }
+            if t >= len {
+                return if proven {
+                    Verdict::Safe
+                } else {
+                    Verdict::Unknown
+                };
+            }
+            let jump = if proven {
+                spare
+            } else {
+                // Only looking for a proof of collision now: skip what cannot hold one.
+                (d - self.half_diag - reject).max(self.cell)
+            };
+            t = (t + jump).min(len);
+        }
+    }
+
+    /// True when some point of the segment is provably nearer than `limit` to an obstacle
+    /// or the boundary (or outside the map). The walk samples at most a cell apart, and
+    /// jumps over stretches a sample proves are at least `limit` away.
+    fn segment_below(&self, p0: &Point, dir: &Vector2<f64>, len: f64, limit: f64) -> bool {
+        if !(len.is_finite() && limit.is_finite()) {
+            return false;
+        }
+        let mut t = 0.0;
+        loop {
+            let (x, y) = (p0.x + dir.x * t, p0.y + dir.y * t);
+            let Some(d) = self.cell_at(x, y) else {
+                return true;
+            };
+            if d + self.half_diag < limit {
+                return true;
+            }
+            if t >= len {
+                return false;
+            }
+            let spare = d - self.half_diag - limit;
+            t = (t + spare.max(self.cell)).min(len);
         }
     }
 }
@@ -328,9 +1094,16 @@ pub fn step_separation(
     let mut best = g0.min(g1);
     let mut stack = vec![(0.0_f64, 1.0_f64, g0, g1)];
     let mut evaluations = 2usize;
+    // The smallest bound of an interval left unexplored because it is far: the minimum may
+    // hide there, so the report must not exceed it.
+    let mut far_floor = f64::INFINITY;
     while let Some((t0, t1, g0, g1)) = stack.pop() {
         let bound = 0.5 * (g0 + g1 - speed * (t1 - t0));
-        if bound >= best - SEPARATION_TOLERANCE || bound >= FAR_GAP {
+        if bound >= best - SEPARATION_TOLERANCE {
+            continue;
+        }
+        if bound >= FAR_GAP {
+            far_floor = far_floor.min(bound);
             continue;
         }
         if evaluations >= 512 {
@@ -348,8 +1121,9 @@ pub fn step_separation(
         stack.push((t0, tm, g0, gm));
         stack.push((tm, t1, gm, g1));
     }
-    // Pruning left the true minimum anywhere in [best - tolerance, best].
-    (best - SEPARATION_TOLERANCE).max(0.0)
+    // Pruning left the true minimum anywhere in [best - tolerance, best], or in a far
+    // interval, at least `far_floor`.
+    (best - SEPARATION_TOLERANCE).min(far_floor).max(0.0)
 }
 
 /// The gap between two footprints standing still, 0 when they touch or overlap.
@@ -375,30 +1149,47 @@ fn segment_pair_min_distance(a0: &Pose, a1: &Pose, b0: &Pose, b1: &Pose) -> f64 
 /// monotone chain). Collinear points are dropped.
 pub fn convex_hull(points: &[Point]) -> Vec<Point> {
     let mut pts: Vec<Point> = points.to_vec();
+    let mut out = vec![Point::origin(); 2 * pts.len() + 1];
+    let n = convex_hull_into(&mut pts, &mut out);
+    out.truncate(n);
+    out
+}
+
+/// [`convex_hull`] without allocating: sorts `pts` in place and writes the hull to `out`
+/// (which must hold at least `2 * pts.len()` points), returning its length.
+fn convex_hull_into(pts: &mut [Point], out: &mut [Point]) -> usize {
     pts.sort_by(|p, q| p.x.total_cmp(&q.x).then(p.y.total_cmp(&q.y)));
-    pts.dedup();
-    if pts.len() < 3 {
-        return pts;
-    }
-    let mut hull: Vec<Point> = Vec::with_capacity(pts.len() * 2);
-    for pass in 0..2 {
-        let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &Point>> = if pass == 0 {
-            Box::new(pts.iter())
-        } else {
-            Box::new(pts.iter().rev())
-        };
-        for p in iter {
-            while hull.len() >= start + 2
-                && cross(&hull[hull.len() - 2], &hull[hull.len() - 1], p) <= 0.0
-            {
-                hull.pop();
-            }
-            hull.push(*p);
+    // Dedup in place.
+    let mut m = 0;
+    for i in 0..pts.len() {
+        if m == 0 || pts[i] != pts[m - 1] {
+            pts[m] = pts[i];
+            m += 1;
         }
-        hull.pop();
     }
-    hull
+    let pts = &pts[..m];
+    if pts.len() < 3 {
+        out[..pts.len()].copy_from_slice(pts);
+        return pts.len();
+    }
+    let mut len = 0usize;
+    for pass in 0..2 {
+        let start = len;
+        for k in 0..pts.len() {
+            let p = if pass == 0 {
+                pts[k]
+            } else {
+                pts[pts.len() - 1 - k]
+            };
+            while len >= start + 2 && cross(&out[len - 2], &out[len - 1], &p) <= 0.0 {
+                len -= 1;
+            }
+            out[len] = p;
+            len += 1;
+        }
+        len -= 1;
+    }
+    len
 }
 
 /// `(b - a) × (c - a)`: positive when `a, b, c` turn counter-clockwise in maths axes.
@@ -451,11 +1242,11 @@ pub fn polygon_distance(a: &[Point], b: &[Point], b_convex: bool) -> f64 {
                 return 0.0;
             }
             best = best
-                .min(point_segment_distance(&p0, &q0, &q1))
-                .min(point_segment_distance(&q0, &p0, &p1));
+                .min(point_segment_distance2(&p0, &q0, &q1))
+                .min(point_segment_distance2(&q0, &p0, &p1));
         }
     }
-    best
+    best.sqrt()
 }
 
 /// An axis on which two convex polygons' projections do not overlap, if there is one.
@@ -480,6 +1271,18 @@ fn project(poly: &[Point], axis: &Vector2<f64>) -> (f64, f64) {
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
             (lo.min(v), hi.max(v))
         })
+}
+
+/// Squared distance from `p` to the segment `a`–`b`.
+fn point_segment_distance2(p: &Point, a: &Point, b: &Point) -> f64 {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    let t = if len2 < 1e-18 {
+        0.0
+    } else {
+        ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+    };
+    (p - (a + ab * t)).norm_squared()
 }
 
 /// Distance from `p` to the segment `a`–`b`.
@@ -661,6 +1464,44 @@ mod tests {
     }
 
     #[test]
+    fn other_vehicles_keep_separation() {
+        let w = world(vec![]);
+        let other = Pose::new(1000.0, 500.0, 0.0);
+        let wv = w.with_vehicles(&[other]);
+        assert_eq!(wv.extra_obstacle_count(), 1);
+        // Side by side, 50 apart (< separation 60 but > margin 30).
+        let me = Pose::new(1000.0, 750.0, 0.0);
+        assert!(w.step_is_safe(&me, &me));
+        assert!(!wv.step_is_safe(&me, &me));
+        let c = wv.pose_clearance(&me);
+        assert_eq!(c.nearest, Nearest::Obstacle(0));
+        assert_eq!(wv.describe(c.nearest), "other vehicle #0");
+        // 70 apart is fine.
+        let me = Pose::new(1000.0, 770.0, 0.0);
+        assert!(wv.step_is_safe(&me, &me));
+        let shapes: Vec<_> = wv.obstacle_shapes().collect();
+        assert_eq!(shapes.len(), 1);
+        assert!((shapes[0].1 - 60.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn fast_accept_in_open_space() {
+        let w = world(vec![("block", rect(1500.0, 100.0, 100.0, 100.0))]);
+        let a = Pose::new(500.0, 500.0, 0.0);
+        let b = Pose::new(900.0, 500.0, 0.0);
+        assert_eq!(w.grid_verdict(&a, &b, 30.0), Some(true));
+        assert!(w.step_is_safe(&a, &b));
+        // Next to the boundary the grid defers to the exact test.
+        let c = Pose::new(500.0, 140.0, 0.0);
+        assert_eq!(w.grid_verdict(&c, &c, 30.0), None);
+        // Through the block, the grid rejects.
+        let d = Pose::new(1550.0, 150.0, 0.0);
+        assert_eq!(w.grid_verdict(&d, &d, 30.0), Some(false));
+        assert!(!w.step_is_safe(&d, &d));
+        assert!(w.step_is_safe(&c, &c));
+    }
+
+    #[test]
     fn hull_is_ccw_and_minimal() {
         let pts = [
             Point::new(0.0, 0.0),
@@ -709,6 +1550,28 @@ mod tests {
             prop_assert!(g <= sampled + 1e-6, "reported {} > sampled {}", g, sampled);
             if sampled < FAR_GAP {
                 prop_assert!(g >= sampled - SEPARATION_TOLERANCE - 8.0, "reported {} far below {}", g, sampled);
+            }
+        }
+
+        /// The fast accept never accepts a step the exact test rejects, and other vehicles
+        /// are kept `separation` away.
+        #[test]
+        fn fast_accept_agrees_with_exact(a in pose_strategy(), dx in -300.0..300.0f64, dy in -300.0..300.0f64, dt in prop_oneof![Just(0.0), -120.0..120.0f64], parallel in any::<bool>()) {
+            let w = world(vec![("block", rect(900.0, 300.0, 300.0, 200.0)), ("pole", rect(400.0, 700.0, 20.0, 20.0))]);
+            let theta = if parallel && (dx != 0.0 || dy != 0.0) { dy.atan2(dx).to_degrees() } else { a.theta };
+            let a = Pose::new(a.x, a.y, theta);
+            let b = Pose::new(a.x + dx, a.y + dy, a.theta + dt);
+            let exact = w.step_clearance(&a, &b).distance >= w.vehicle().safety_margin;
+            prop_assert_eq!(w.step_is_safe(&a, &b), exact);
+            let other = Pose::new(1500.0, 700.0, 30.0);
+            let wv = w.with_vehicles(&[other]);
+            let fp = w.vehicle().footprint;
+            let sep = step_separation(&fp, &a, &b, &fp, &other, &other);
+            if wv.step_is_safe(&a, &b) {
+                prop_assert!(exact);
+                prop_assert!(sep >= w.vehicle().separation - SEPARATION_TOLERANCE - 1.0, "sep {}", sep);
+            } else if exact {
+                prop_assert!(sep <= w.vehicle().separation + 1.0, "sep {}", sep);
             }
         }
 
