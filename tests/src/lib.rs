@@ -9,20 +9,31 @@ use cape_planner::fleet::Fleet;
 use cape_planner::geom::{Footprint, Pose};
 use cape_protocol::{decode, keys, AgentId, FleetId, Key, KeyKind, SessionMsg};
 use std::collections::BTreeMap;
-use std::future::Future;
+use std::future::IntoFuture;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use zenoh::Session;
 
 /// The bound on any single await in a test.
 pub const TIMEOUT: Duration = Duration::from_secs(60);
 
 /// Awaits `f` within [`TIMEOUT`], panicking with `what` if it takes longer.
-pub async fn within<T>(what: &str, f: impl Future<Output = T>) -> T {
-    match tokio::time::timeout(TIMEOUT, f).await {
+pub async fn within<T>(what: &str, f: impl IntoFuture<Output = T>) -> T {
+    match tokio::time::timeout(TIMEOUT, f.into_future()).await {
         Ok(v) => v,
         Err(_) => panic!("timed out after {TIMEOUT:?}: {what}"),
+    }
+}
+
+/// Logs to the test's output, filtered by `RUST_LOG` (nothing when unset). Safe to call
+/// from every test.
+pub fn init_logging() {
+    if let Ok(filter) = tracing_subscriber::EnvFilter::try_from_default_env() {
+        let _ = tracing_subscriber::fmt()
+            .with_env_filter(filter)
+            .with_test_writer()
+            .try_init();
     }
 }
 
@@ -61,8 +72,23 @@ pub struct Seen {
     pub min_gap: Option<(f64, String, String)>,
     /// Every session message, in arrival order.
     pub sessions: Vec<SessionMsg>,
+    /// When each session message arrived.
+    pub session_times: Vec<Instant>,
     /// Every decision, in arrival order.
     pub decisions: Vec<cape_protocol::Decision>,
+    /// When each decision arrived.
+    pub decision_times: Vec<Instant>,
+}
+
+impl Seen {
+    /// When the first session message matching `pred` arrived.
+    pub fn received_at(&self, pred: impl Fn(&SessionMsg) -> bool) -> Option<Instant> {
+        self.sessions
+            .iter()
+            .zip(&self.session_times)
+            .find(|(m, _)| pred(m))
+            .map(|(_, t)| *t)
+    }
 }
 
 /// Records a fleet's poses, session traffic and decisions.
@@ -119,7 +145,9 @@ impl Observer {
                             return;
                         };
                         if let Ok(m) = decode::<SessionMsg>(&sample.payload().to_bytes(), Some(sid.as_str())) {
-                            s.lock().expect("observer lock").sessions.push(m);
+                            let mut seen = s.lock().expect("observer lock");
+                            seen.sessions.push(m);
+                            seen.session_times.push(Instant::now());
                         }
                     }),
             )
@@ -137,7 +165,9 @@ impl Observer {
                             return;
                         };
                         if let Ok(d) = decode::<cape_protocol::Decision>(&sample.payload().to_bytes(), Some(id.as_str())) {
-                            s.lock().expect("observer lock").decisions.push(d);
+                            let mut seen = s.lock().expect("observer lock");
+                            seen.decisions.push(d);
+                            seen.decision_times.push(Instant::now());
                         }
                     }),
             )
@@ -171,6 +201,7 @@ pub struct InProcessFleet {
 impl InProcessFleet {
     /// Starts every agent of `fleet` listed in `ids` (all when empty).
     pub async fn start(fleet: Fleet, ids: &[&str], method: Method) -> InProcessFleet {
+        init_logging();
         let fleet = Arc::new(fleet);
         let (hub, endpoints) = open_hub().await;
         let observer = Observer::new(&hub, &fleet.name, fleet.vehicle.footprint).await;

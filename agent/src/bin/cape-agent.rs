@@ -7,7 +7,6 @@
 //! Exit codes: 0 success, 1 runtime failure, 2 bad input (the message names the file, line
 //! and key, or the flag).
 
-use anyhow::Context;
 use cape_agent::{run_agent, AgentOptions, BodyKind, Method};
 use cape_planner::fleet::Fleet;
 use cape_protocol::{encode, keys, AgentId, FleetId, Instruction, PROTOCOL_VERSION};
