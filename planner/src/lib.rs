@@ -15,6 +15,7 @@
 //! - [`dsl`]: the CaPE path-editing DSL (parse, print, apply).
 //! - [`verify`]: the verifier that drops unsafe program lines.
 //! - [`scene`] and [`fleet`]: the scene and fleet files.
+//! - [`render`]: the one renderer: top-down PNGs of a map, paths and poses.
 //!
 //! Frame: the map frame is the image frame (origin top-left, +x right, +y down). Headings are
 //! degrees, 0° facing +x, +90° facing +y, normalised to (-180, 180]. Lengths are map units.
@@ -27,6 +28,7 @@ pub mod geom;
 pub mod homotopy;
 pub mod map;
 pub mod predict;
+pub mod render;
 pub mod rng;
 pub mod rrt;
 pub mod scene;
