@@ -10,8 +10,8 @@
 //! `target/render_golden/render_scene.actual.png` and the test fails naming that path.
 
 use cape_planner::geom::{subdivide, Footprint, Path, Pose};
-use cape_planner::map::Map;
-use cape_planner::render::{render_png, RenderOptions, RenderScene};
+use cape_planner::map::{Map, ObstacleKind};
+use cape_planner::render::{render_png, RenderObstacle, RenderOptions, RenderScene};
 use std::path::PathBuf;
 
 fn manifest() -> PathBuf {
@@ -92,12 +92,11 @@ fn scene() -> RenderScene {
         .with_goal("car_2", five, "car_2 goal: 5")
 }
 
-#[test]
-fn golden_scene_matches() {
-    let png = render_png(&scene(), &RenderOptions::default()).expect("render");
-    let golden = manifest().join("tests/golden/render_scene.png");
+/// Compares `png` with `tests/golden/<name>.png` (or writes it with `UPDATE_GOLDEN=1`).
+fn check_golden(name: &str, png: &[u8]) {
+    let golden = manifest().join("tests/golden").join(format!("{name}.png"));
     if std::env::var_os("UPDATE_GOLDEN").is_some_and(|v| v == "1") {
-        std::fs::write(&golden, &png).expect("write golden");
+        std::fs::write(&golden, png).expect("write golden");
         return;
     }
     let expected = std::fs::read(&golden).unwrap_or_default();
@@ -107,8 +106,8 @@ fn golden_scene_matches() {
             .unwrap_or_else(|| manifest().join("../target"))
             .join("render_golden");
         std::fs::create_dir_all(&dir).expect("create target dir");
-        let actual = dir.join("render_scene.actual.png");
-        std::fs::write(&actual, &png).expect("write actual");
+        let actual = dir.join(format!("{name}.actual.png"));
+        std::fs::write(&actual, png).expect("write actual");
         panic!(
             "rendered image differs from {} ({} vs {} bytes); actual image written to {}; \
              if the change is intended, rerun with UPDATE_GOLDEN=1 and review the picture",
@@ -118,6 +117,97 @@ fn golden_scene_matches() {
             actual.display()
         );
     }
+}
+
+#[test]
+fn golden_scene_matches() {
+    let png = render_png(&scene(), &RenderOptions::default()).expect("render");
+    check_golden("render_scene", &png);
+}
+
+/// A whole episode: three cars' executed trails, where they ended, one collision, and an
+/// unreachable region (grey, hatched) added to the lot.
+fn episode() -> RenderScene {
+    let map = parking_lot();
+    let car = Footprint {
+        length: 450.0,
+        width: 200.0,
+    };
+    let trail_1 = route(
+        &[
+            (880.0, 310.0),
+            (880.0, 905.0),
+            (3480.0, 905.0),
+            (3640.0, 1065.0),
+            (3640.0, 2495.0),
+            (3800.0, 2655.0),
+        ],
+        0.0,
+    );
+    let trail_2 = route(&[(2800.0, 905.0), (1520.0, 905.0), (1520.0, 310.0)], -90.0);
+    let trail_3 = route(
+        &[
+            (360.0, 2400.0),
+            (360.0, 2655.0),
+            (2160.0, 2655.0),
+            (2160.0, 2200.0),
+        ],
+        -90.0,
+    );
+    let last = |p: &Path| *p.last().expect("non-empty");
+    let mut s = RenderScene::for_map(&map)
+        .with_title("episode 3 (seed 7): 3 vehicles, 1 collision at step 41")
+        .with_vehicle("car_1", last(&trail_1), car)
+        .with_vehicle("car_2", last(&trail_2), car)
+        .with_vehicle("car_3", last(&trail_3), car)
+        .with_trail("car_1", trail_1)
+        .with_trail("car_2", trail_2)
+        .with_trail("car_3", trail_3)
+        .with_goal("car_1", map.place("8").expect("8").pose, "8")
+        .with_goal("car_2", map.place("2").expect("2").pose, "2")
+        .with_goal("car_3", map.place("B").expect("B").pose, "B")
+        .with_collision(41, Pose::new(2160.0, 2480.0, 0.0));
+    s.map.obstacles.push(RenderObstacle {
+        name: "works_area".into(),
+        kind: ObstacleKind::Unreachable,
+        polygon: vec![
+            [40.0, 1300.0],
+            [300.0, 1300.0],
+            [300.0, 2000.0],
+            [40.0, 2000.0],
+        ],
+    });
+    s
+}
+
+#[test]
+fn golden_episode_matches() {
+    let png = render_png(&episode(), &RenderOptions::default()).expect("render");
+    check_golden("render_episode", &png);
+}
+
+/// The trajectory view for goal inference: where car_2 started, the poses it went through,
+/// where it is now; the candidates' goals are the places.
+fn trajectory() -> RenderScene {
+    let map = parking_lot();
+    let car = Footprint {
+        length: 450.0,
+        width: 200.0,
+    };
+    let seen = route(&[(3120.0, 1500.0), (3120.0, 905.0), (2400.0, 905.0)], 180.0);
+    let start = seen[0];
+    let now = *seen.last().expect("non-empty");
+    RenderScene::for_map(&map)
+        .with_title("car_2 as seen by car_1: where is it going?")
+        .with_vehicle("car_1", Pose::new(880.0, 905.0, 0.0), car)
+        .with_vehicle("car_2", now, car)
+        .with_trajectory_view(start, seen[1..seen.len() - 1].to_vec(), now)
+}
+
+#[test]
+fn golden_trajectory_matches() {
+    let png = render_png(&trajectory(), &RenderOptions::default()).expect("render");
+    check_golden("render_trajectory", &png);
 }
 
 #[test]

@@ -38,6 +38,8 @@ pub(super) struct Canvas {
     pub(super) w: f32,
     /// Height of the map area (the footer is below it), pixels.
     pub(super) h: f32,
+    /// Height of the whole canvas, footer included, pixels.
+    full_h: f32,
     /// The clip rectangle: the canvas grown by [`MARGIN`].
     clip: (f64, f64, f64, f64),
     /// Large text scale.
@@ -74,11 +76,12 @@ pub(crate) fn draw(
         scale: frame.scale,
         w: frame.width as f32,
         h: frame.map_height as f32,
+        full_h: frame.height as f32,
         clip: (
             -MARGIN,
             -MARGIN,
             f64::from(frame.width) + MARGIN,
-            f64::from(frame.map_height) + MARGIN,
+            f64::from(frame.height) + MARGIN,
         ),
         big,
         small: (big / 2).max(1),
@@ -244,7 +247,12 @@ impl Canvas {
     }
 
     fn on_canvas(&self, p: P, r: f32) -> bool {
-        p.0 >= -r && p.1 >= -r && p.0 <= self.w + r && p.1 <= self.h + r
+        p.0 >= -r && p.1 >= -r && p.0 <= self.w + r && p.1 <= self.full_h + r
+    }
+
+    /// True when `p` is inside the map area (where labels go).
+    fn in_map(&self, p: P) -> bool {
+        p.0 >= 0.0 && p.1 >= 0.0 && p.0 <= self.w && p.1 <= self.h
     }
 
     /// The footprint's corners in pixels; `None` when any is not finite.
@@ -1163,7 +1171,7 @@ impl Canvas {
             let Some(p) = self.pose_px(&v.pose) else {
                 continue;
             };
-            if !self.on_canvas(p, 0.0) {
+            if !self.in_map(p) {
                 continue;
             }
             let anchor = self
@@ -1226,7 +1234,7 @@ impl Canvas {
             let Some(p) = self.pose_px(&g.pose) else {
                 continue;
             };
-            if !self.on_canvas(p, 0.0) {
+            if !self.in_map(p) {
                 continue;
             }
             let col = style::vehicle(scene.colour_of(&g.id));
@@ -1248,7 +1256,7 @@ impl Canvas {
             let Some(p) = self.pose_px(pose) else {
                 continue;
             };
-            if !self.on_canvas(p, 0.0) {
+            if !self.in_map(p) {
                 continue;
             }
             let anchor = Bx::centred(p.0, p.1, 2.0 * r, 2.0 * r);
@@ -1262,7 +1270,7 @@ impl Canvas {
             let Some(p) = self.pose_px(&cm.pose) else {
                 continue;
             };
-            if !self.on_canvas(p, 0.0) {
+            if !self.in_map(p) {
                 continue;
             }
             let anchor = Bx::centred(p.0, p.1, 2.0 * r, 2.0 * r);
@@ -1305,7 +1313,7 @@ impl Canvas {
                 let Some(p) = pts[k] else {
                     continue;
                 };
-                if !self.on_canvas(p, 0.0) {
+                if !self.in_map(p) {
                     continue;
                 }
                 // The path's direction here, for a position across it.

@@ -4,25 +4,32 @@
 //!
 //! Frame: the map frame is the image frame. Map point (x, y) lands on pixel
 //! (x · scale, y · scale): origin top-left, +x right, +y down, so a heading of +90° points
-//! down the image. Overlays (the title, the legend, the scale bar) are drawn over the map and
-//! never shift it.
+//! down the image. The map fills rows `0..map_height` of the canvas; a footer strip below it
+//! carries the title, the scale bar (metres, from `units_per_meter`) and the legend, so no
+//! overlay ever hides part of the map ([`ImageFrame`] gives both heights).
 //!
-//! What is drawn, bottom to top: the ground and a faint coordinate grid (labelled in map
-//! units); obstacles filled by kind (unreachable regions grey and hatched) with their names
-//! where they fit; places as bay outlines with their names (an exit as an arrow, a charger
-//! with a bolt); executed trails; the trajectory view; predicted peer paths (dashed, in the
-//! peer's colour); candidate paths (solid, one colour each, `Path 0` on top, with waypoint
-//! dots and index numbers); goal flags; vehicles (footprint at pose, a white arrowhead at the
-//! front); collision crosses; then labels, placed to avoid one another and the paths.
+//! What is drawn, bottom to top: the ground and a faint coordinate grid (numbered in map
+//! units along the top and left edges); obstacles filled by kind (unreachable regions grey
+//! and hatched) with their names where they fit; places as bay outlines open at the mouth,
+//! with their names (an exit as an arrow, a charger with a bolt); executed trails; the
+//! trajectory view; candidate paths (solid, one colour each from [`CANDIDATE_PALETTE`],
+//! `Path 0` on top, a dot per waypoint); predicted peer paths (dashed, in the peer's colour);
+//! goal flags (with the goal footprint dashed); vehicles (footprint at pose, a white
+//! arrowhead at the front); collision crosses; then labels: vehicle ids, `Path k` with a
+//! leader to the path's middle, goal labels, waypoint index numbers every few waypoints.
+//! Labels are placed where they cover least (other labels, obstacle and place names, paths,
+//! vehicles). Candidates and predicted paths are drawn a few pixels apart, side by side, where
+//! they share a stretch of aisle, so none hides another.
 //!
 //! Text uses the renderer's own 5 × 7 bitmap font: no system fonts, so the bytes of a
 //! picture depend only on the scene and the options. The PNG carries no timestamp or other
 //! metadata.
 //!
 //! Inputs are not trusted: a non-finite pose or an empty path is skipped, coordinates far
-//! off the canvas are clipped, the canvas is at most [`MAX_SIDE`] pixels a side, and labels
-//! are capped in number and length. Only a map without a finite positive size or an unusable
-//! scale is an error.
+//! off the canvas are clipped before they reach the rasteriser, the canvas is at most
+//! [`MAX_SIDE`] pixels a side (a larger map is drawn at a smaller scale), and labels are
+//! capped in number and length (printable ASCII; anything else prints as `?`). Only a map
+//! without a finite positive size or an unusable scale is an error.
 //!
 //! # Example
 //!
