@@ -255,3 +255,38 @@ fn scene_files_render() {
         assert_eq!(img.width(), 1000);
     }
 }
+
+#[test]
+fn paths_and_markers_take_their_colours() {
+    use cape_planner::render::CANDIDATE_PALETTE;
+    let map = empty_map(400.0, 300.0);
+    let peer = RenderScene::for_map(&map)
+        .with_vehicle("car_1", Pose::new(50.0, 50.0, 0.0), CAR)
+        .with_vehicle("car_2", Pose::new(350.0, 250.0, 180.0), CAR);
+    assert_eq!(peer.vehicles[1].colour, 1);
+    assert_eq!(peer.colour_of("car_2"), 1);
+    // A predicted path alone: drawn on the waypoints themselves, in car_2's colour.
+    let pred = peer.clone().with_predicted(
+        "car_2",
+        vec![
+            Pose::new(300.0, 150.0, 180.0),
+            Pose::new(250.0, 150.0, 180.0),
+            Pose::new(200.0, 150.0, 180.0),
+        ],
+    );
+    let img = render_pixmap(&pred, &plain(1.0)).expect("render");
+    assert!(close(rgb(&img, 250.0, 150.0), VEHICLE_PALETTE[1], 10));
+    // A candidate alone: Path 0's colour on its waypoints.
+    let cand = peer.clone().with_candidates([vec![
+        Pose::new(100.0, 150.0, 0.0),
+        Pose::new(150.0, 150.0, 0.0),
+        Pose::new(200.0, 150.0, 0.0),
+    ]]);
+    let img = render_pixmap(&cand, &plain(1.0)).expect("render");
+    assert!(close(rgb(&img, 150.0, 150.0), CANDIDATE_PALETTE[0], 10));
+    // A collision: a red cross centred on its pose.
+    let hit = peer.with_collision(7, Pose::new(200.0, 100.0, 0.0));
+    let img = render_pixmap(&hit, &plain(1.0)).expect("render");
+    let px = rgb(&img, 200.0, 100.0);
+    assert!(px[0] > 180 && px[1] < 80 && px[2] < 80, "{px:?}");
+}
