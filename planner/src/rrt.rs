@@ -70,6 +70,11 @@ pub struct PlanParams {
     pub connect_checks: usize,
     /// How many steps the other tree may grow greedily towards a new node (RRT-Connect).
     pub connect_steps: usize,
+    /// Samples are redrawn (up to `sample_tries` times) when nearer than this to a map
+    /// obstacle; `None` for half the width plus the margin plus half a `max_step`.
+    pub sample_room: Option<f64>,
+    /// How many draws a sample may take to find room (1: plain uniform sampling).
+    pub sample_tries: usize,
     /// Once a candidate is found, stop after this many iterations without a new class
     /// (there may be no more classes worth having).
     pub stall_iterations: usize,
@@ -92,6 +97,8 @@ impl Default for PlanParams {
             connect_checks: 2,
             connect_steps: 4,
             stall_iterations: 800,
+            sample_room: None,
+            sample_tries: 8,
             smoothing_attempts: 48,
         }
     }
@@ -221,7 +228,9 @@ pub fn plan_candidates(
             margin,
         });
     }
+    let _t0 = std::time::Instant::now();
     let space = HomotopySpace::new(w);
+    drop(_t0);
     // Without holes every path is in the one class.
     let k = if params.single_path || space.hole_count() == 0 {
         1
@@ -468,6 +477,14 @@ impl Tree {
     }
 }
 
+/// True when a reduced word names some hole twice: the path winds round it (or spirals
+/// round several), which no useful route does.
+fn winds(w: &[Crossing]) -> bool {
+    w.iter()
+        .enumerate()
+        .any(|(i, c)| w[..i].iter().any(|d| d.hole == c.hole))
+}
+
 /// Appends `c` to the word `w`, cancelling it against an inverse last letter.
 fn push_reduced(w: &mut Vec<Crossing>, c: Crossing) {
     if w.last() == Some(&c.inverse()) {
@@ -497,6 +514,8 @@ struct Planner<'a> {
     hi: Point,
     scratch: Vec<Crossing>,
     near: Vec<(f64, usize)>,
+    /// How far from obstacles a preferred sample is.
+    room: f64,
     iteration: usize,
     /// The iteration that last found a new class.
     last_progress: usize,
@@ -544,6 +563,7 @@ impl<'a> Planner<'a> {
             hi,
             scratch: Vec::new(),
             near: Vec::new(),
+            room: params.sample_room.unwrap_or(0.5 * v.footprint.width + v.safety_margin + 0.5 * v.max_step),
             iteration: 0,
             last_progress: 0,
         }
@@ -585,10 +605,7 @@ impl<'a> Planner<'a> {
                 let other = &self.trees[1 - side];
                 other.nodes[self.rng.index(other.nodes.len())].p
             } else {
-                Point::new(
-                    self.rng.range(self.lo.x, self.hi.x.max(self.lo.x + 1e-9)),
-                    self.rng.range(self.lo.y, self.hi.y.max(self.lo.y + 1e-9)),
-                )
+                self.sample()
             };
             PHASE.store(0, std::sync::atomic::Ordering::Relaxed);
             let e = self.extend(side, &target);
@@ -681,6 +698,22 @@ impl<'a> Planner<'a> {
         }
     }
 
+    /// A uniform sample of the map, preferring (a few tries) points with room around them:
+    /// at least `sample_room` from every map obstacle by the clearance grid.
+    fn sample(&mut self) -> Point {
+        let mut p = Point::origin();
+        for _ in 0..self.params.sample_tries.max(1) {
+            p = Point::new(
+                self.rng.range(self.lo.x, self.hi.x.max(self.lo.x + 1e-9)),
+                self.rng.range(self.lo.y, self.hi.y.max(self.lo.y + 1e-9)),
+            );
+            if self.world.static_distance_hint(&p).is_none_or(|d| d >= self.room) {
+                break;
+            }
+        }
+        p
+    }
+
     /// Start and goal at the same place: turn in place, if that is safe.
     fn same_place(&mut self) {
         let path = if angle_diff_deg(self.goal.theta, self.start.theta).abs() < 1e-9 {
@@ -746,6 +779,10 @@ impl<'a> Planner<'a> {
         } else {
             let mut w = tree.words[n_word].clone();
             w.extend(&self.scratch);
+            if winds(w.word()) {
+                // A tree path that goes round a hole twice leads nowhere useful.
+                return None;
+            }
             tree.intern(w)
         };
         Some(tree.push(Node {
@@ -813,7 +850,7 @@ impl<'a> Planner<'a> {
                 push_reduced(&mut joined, c.inverse());
             }
             stat(3);
-            if self.found.iter().any(|f| f.word() == joined.as_slice()) {
+            if winds(&joined) || self.found.iter().any(|f| f.word() == joined.as_slice()) {
                 stat(4);
                 continue;
             }
@@ -858,8 +895,10 @@ impl<'a> Planner<'a> {
 
     /// A raw path of a new class: smooth it, make it a candidate if it passes.
     fn accept(&mut self, points: Vec<Point>, class: HomotopyClass) {
+        self.accept_inner(points, class)
+    }
+    fn accept_inner(&mut self, points: Vec<Point>, class: HomotopyClass) {
         self.found.push(class.clone());
-        self.last_progress = self.iteration;
         let points = dedup(points);
         // A path that crosses itself has a loop round some hole; cut it out, which gives a
         // simpler class (often one not found yet).
@@ -877,12 +916,17 @@ impl<'a> Planner<'a> {
             c
         };
         PHASE.store(2, std::sync::atomic::Ordering::Relaxed);
+        let _t2 = std::time::Instant::now();
         let points = self.smooth(points);
+        drop(Timer(_t2, 2));
         PHASE.store(3, std::sync::atomic::Ordering::Relaxed);
         if first_crossing(&points).is_some() {
             return;
         }
-        let Some(path) = self.build_path(&points) else {
+        let _t3 = std::time::Instant::now();
+        let built = self.build_path(&points);
+        drop(Timer(_t3, 3));
+        let Some(path) = built else {
             return;
         };
         let final_class = self.space.class_of(&path);
@@ -897,6 +941,7 @@ impl<'a> Planner<'a> {
         if std::env::var_os("RRT_DEBUG").is_some() {
             eprintln!("    smoothed {length:.0} {final_class}");
         }
+        self.last_progress = self.iteration;
         self.candidates.push(Candidate {
             index: 0,
             path,
@@ -982,33 +1027,150 @@ impl<'a> Planner<'a> {
             && self.check.align(&b, dir, outgoing)
     }
 
-    /// Class-preserving, collision-free shortcuts.
-    fn smooth(&mut self, mut pts: Vec<Point>) -> Vec<Point> {
-        // Vertex shortcuts, greedy from the start, farthest first (a few tries per vertex).
-        let mut i = 0;
-        while i + 2 < pts.len() {
-            let inc = self.incoming(&pts, i);
-            let mut done = false;
-            let mut tries = 0;
-            let mut j = pts.len() - 1;
-            while j >= i + 2 && tries < 6 {
-                let out = self.outgoing(&pts, j);
-                let old = self.word_of(&pts[i..=j]);
-                let new = self.space.segment_class(&pts[i], &pts[j]);
-                if old == new {
-                    tries += 1;
-                    if self.shortcut_ok(&pts, i, j, inc, out) {
-                        pts.drain(i + 1..j);
-                        done = true;
-                        break;
-                    }
-                }
-                j -= 1;
+    /// Greedy string pulling: the path is cut into pieces no longer than `max_step`; from
+    /// each chosen point the next is the farthest one that a straight, safe,
+    /// class-preserving shortcut reaches (exponential then binary search, so a few checks
+    /// per jump), backtracking to a shorter jump when no way on is safe (the original
+    /// path is always a way on, so this ends).
+    fn pull(&mut self, pts: Vec<Point>) -> Vec<Point> {
+        let piece = self.world.vehicle().max_step.max(1.0);
+        let mut dense: Vec<Point> = Vec::with_capacity(pts.len() * 4);
+        // Where each original vertex lands in `dense`.
+        let mut is_vertex: Vec<bool> = Vec::with_capacity(pts.len() * 4);
+        for (k, w) in pts.windows(2).enumerate() {
+            if k == 0 {
+                dense.push(w[0]);
+                is_vertex.push(true);
             }
-            if !done || i + 2 >= pts.len() {
-                i += 1;
+            let n = steps_needed((w[1] - w[0]).norm(), piece);
+            for s in 1..=n {
+                dense.push(if s == n { w[1] } else { lerp(&w[0], &w[1], s as f64 / n as f64) });
+                is_vertex.push(s == n);
             }
         }
+        let n = dense.len();
+        if n < 3 {
+            return pts;
+        }
+        // Crossings of each dense segment, for the class test of a shortcut.
+        let mut seg_words: Vec<Vec<Crossing>> = Vec::with_capacity(n - 1);
+        for w in dense.windows(2) {
+            let mut v = Vec::new();
+            self.space.segment_crossings(&w[0], &w[1], &mut v);
+            seg_words.push(v);
+        }
+        let mut chosen: Vec<usize> = vec![0];
+        let mut limit: Vec<usize> = vec![n - 1];
+        let mut budget = 8 * n + 64;
+        while let Some(&i) = chosen.last() {
+            if i == n - 1 {
+                break;
+            }
+            if budget == 0 {
+                return pts;
+            }
+            let inc = match chosen.len() {
+                1 => self.start.theta,
+                l => heading_deg(&dense[chosen[l - 2]], &dense[i]).unwrap_or(self.start.theta),
+            };
+            let hi = limit.last().copied().unwrap_or(n - 1);
+            let mut ok = |j: usize, me: &mut Self| -> bool {
+                budget = budget.saturating_sub(1);
+                me.pull_ok(&dense, &seg_words, &is_vertex, i, j, inc)
+            };
+            // Exponential probe, then binary search between the last success and the first
+            // failure after it.
+            let mut best: Option<usize> = None;
+            let mut fail: Option<usize> = None;
+            let mut step = 1usize;
+            while i + step <= hi {
+                let j = i + step;
+                if ok(j, self) {
+                    best = Some(j);
+                } else if best.is_some() {
+                    fail = Some(j);
+                    break;
+                }
+                step *= 2;
+            }
+            if best.is_some() && fail.is_none() && best != Some(hi) && ok(hi, self) {
+                best = Some(hi);
+            }
+            if let (Some(mut lo), Some(mut f)) = (best, fail) {
+                while f - lo > 1 {
+                    let mid = lo + (f - lo) / 2;
+                    if ok(mid, self) {
+                        lo = mid;
+                    } else {
+                        f = mid;
+                    }
+                }
+                best = Some(lo);
+            }
+            match best {
+                Some(j) => {
+                    chosen.push(j);
+                    limit.push(n - 1);
+                }
+                None => {
+                    chosen.pop();
+                    limit.pop();
+                    match limit.last_mut() {
+                        Some(l) => *l = i - 1,
+                        None => return pts,
+                    }
+                }
+            }
+        }
+        if std::env::var_os("RRT_DEBUG").is_some() {
+            eprintln!("    pull: {} dense -> {} chosen, budget left {} of {}", n, chosen.len(), budget, 8 * n + 64);
+        }
+        chosen.into_iter().map(|i| dense[i]).collect()
+    }
+
+    /// Can the pulled path jump from `dense[i]` (arrived at facing `inc`) straight to
+    /// `dense[j]`?
+    fn pull_ok(
+        &mut self,
+        dense: &[Point],
+        seg_words: &[Vec<Crossing>],
+        is_vertex: &[bool],
+        i: usize,
+        j: usize,
+        inc: f64,
+    ) -> bool {
+        let (a, b) = (dense[i], dense[j]);
+        let Some(dir) = heading_deg(&a, &b) else {
+            return false;
+        };
+        // Along the original path (no vertex in between) the edge and class are known.
+        let original = (i + 1..j).all(|k| !is_vertex[k]);
+        if !original {
+            let mut old: Vec<Crossing> = Vec::new();
+            for w in &seg_words[i..j] {
+                for &c in w {
+                    push_reduced(&mut old, c);
+                }
+            }
+            self.scratch.clear();
+            self.space.segment_crossings(&a, &b, &mut self.scratch);
+            let mut new: Vec<Crossing> = Vec::new();
+            for &c in &self.scratch {
+                push_reduced(&mut new, c);
+            }
+            if old != new || !self.check.edge(&a, &b, dir) {
+                return false;
+            }
+        }
+        if !self.check.align(&a, inc, dir) {
+            return false;
+        }
+        j + 1 < dense.len() || self.check.align(&b, dir, self.goal.theta)
+    }
+
+    /// Class-preserving, collision-free shortcuts.
+    fn smooth(&mut self, pts: Vec<Point>) -> Vec<Point> {
+        let mut pts = self.pull(pts);
         // Random shortcuts between points on segments.
         for _ in 0..self.params.smoothing_attempts {
             if pts.len() < 3 {
@@ -1080,7 +1242,10 @@ impl<'a> Planner<'a> {
             prev = x;
         }
         let goal_turn = angle_diff_deg(self.goal.theta, prev).abs();
-        if goal_turn > 90.0 + 1e-9 && !self.flip_once(&mut segs, goal_turn) {
+        let _tf = std::time::Instant::now();
+        let flipped_ok = goal_turn <= 90.0 + 1e-9 || self.flip_once(&mut segs, goal_turn);
+        drop(Timer(_tf, 1));
+        if !flipped_ok {
             return None;
         }
         let max_step = self.world.vehicle().max_step;
@@ -1106,7 +1271,10 @@ impl<'a> Planner<'a> {
                 }
             }
         }
-        match self.world.check_path(&path) {
+        let _tc = std::time::Instant::now();
+        let checked = self.world.check_path(&path);
+        drop(Timer(_tc, 0));
+        match checked {
             Ok(()) => Some(path),
             Err(e) => {
                 if std::env::var_os("RRT_DEBUG").is_some() {
@@ -1466,3 +1634,7 @@ mod tests {
         );
     }
 }
+
+pub static TIMES: [std::sync::atomic::AtomicU64; 4] = [const { std::sync::atomic::AtomicU64::new(0) }; 4];
+struct Timer(std::time::Instant, usize);
+impl Drop for Timer { fn drop(&mut self) { TIMES[self.1].fetch_add(self.0.elapsed().as_nanos() as u64, std::sync::atomic::Ordering::Relaxed); } }
