@@ -36,7 +36,7 @@ use std::sync::{Arc, OnceLock};
 pub const MAX_SUBSTEP_TURN_DEG: f64 = 10.0;
 
 /// [`step_separation`] is exact (to [`SEPARATION_TOLERANCE`]) for gaps below this; a larger
-/// gap may be reported as any value at least this large.
+/// gap may be reported as any value at least this large, less [`SEPARATION_TOLERANCE`].
 pub const FAR_GAP: f64 = 1000.0;
 
 /// How far below the true smallest gap [`step_separation`] may report, map units.
@@ -1052,7 +1052,7 @@ impl ClearanceGrid {
 /// the same time, `a0 → a1` and `b0 → b1`, each by the motion model. 0 when they touch or
 /// overlap at any moment of the step.
 ///
-/// At most [`SEPARATION_TOLERANCE`] below the true value for gaps under [`FAR_GAP`]; a larger gap may come back as any value of at least [`FAR_GAP`]. It never
+/// At most [`SEPARATION_TOLERANCE`] below the true value for gaps under [`FAR_GAP`]; a larger gap may come back as any value of at least `FAR_GAP - SEPARATION_TOLERANCE`. It never
 /// reports more than the true gap, so a check against it is safe.
 pub fn step_separation(
     fa: &Footprint,
