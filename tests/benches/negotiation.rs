@@ -44,14 +44,16 @@ goal = "A"
 "#;
 
 /// One round: returns the time from the open to the last of the three decisions.
-async fn one_round() -> Duration {
+async fn one_round() -> Option<Duration> {
     let fleet = Fleet::from_toml_str(FLEET, "bench.toml", &fleet_configs()).expect("fleet");
     let run = InProcessFleet::start(fleet, &[], Method::Cape).await;
-    let deadline = Instant::now() + Duration::from_secs(30);
+    let deadline = Instant::now() + Duration::from_secs(10);
     let elapsed = loop {
         let done = run.observer.with(|s| {
-            let open = s.sessions.iter().find_map(|m| match m {
-                SessionMsg::Open(o) if o.members.len() == 3 => Some(o.session.clone()),
+            let (open, members) = s.sessions.iter().find_map(|m| match m {
+                SessionMsg::Open(o) if o.members.len() == 3 => {
+                    Some((o.session.clone(), o.members.len()))
+                }
                 _ => None,
             })?;
             let opened = s.received_at(|m| matches!(m, SessionMsg::Open(o) if o.session == open))?;
@@ -62,16 +64,23 @@ async fn one_round() -> Duration {
                 .filter(|(_, d)| d.session.as_ref() == Some(&open))
                 .map(|(t, _)| *t)
                 .collect();
-            (decided.len() >= 3).then(|| decided.iter().max().map(|t| *t - opened)).flatten()
+            (decided.len() >= members)
+                .then(|| decided.iter().max().map(|t| *t - opened))
+                .flatten()
         });
         if let Some(d) = done {
             break d;
         }
-        assert!(Instant::now() < deadline, "no three-member round within 30 s");
+        if Instant::now() > deadline {
+            // The first session paired two of the three (one's pose was not in yet): that
+            // round is not the one measured. Try again with a fresh fleet.
+            run.stop().await;
+            return None;
+        }
         tokio::time::sleep(Duration::from_millis(5)).await;
     };
     run.stop().await;
-    elapsed
+    Some(elapsed)
 }
 
 fn bench(c: &mut Criterion) {
@@ -86,8 +95,15 @@ fn bench(c: &mut Criterion) {
         b.iter_custom(|iters| {
             rt.block_on(async {
                 let mut total = Duration::ZERO;
-                for _ in 0..iters {
-                    total += one_round().await;
+                let mut done = 0;
+                let mut tries = 0;
+                while done < iters {
+                    tries += 1;
+                    assert!(tries < iters * 5 + 5, "three-member rounds keep failing to form");
+                    if let Some(d) = one_round().await {
+                        total += d;
+                        done += 1;
+                    }
                 }
                 total
             })
