@@ -174,8 +174,8 @@ pub async fn run_agent(
                 .join(", "),
         });
     };
-    let fleet_id = FleetId::new(&fleet.name)
-        .map_err(|e| AgentError::BadFleetName(fleet.name.clone(), e))?;
+    let fleet_id =
+        FleetId::new(&fleet.name).map_err(|e| AgentError::BadFleetName(fleet.name.clone(), e))?;
     let languages = match opts.languages.clone() {
         Some(l) => l,
         None => Languages::from_config(&fleet.language)?,
@@ -187,7 +187,11 @@ pub async fn run_agent(
         max_hold_steps: fleet.world.max_hold_steps,
         // In lockstep the poses of a step are all in before the agent decides, so there
         // is nothing to settle.
-        settle_ms: if lockstep { 0 } else { cape_negotiation::Config::default().settle_ms },
+        settle_ms: if lockstep {
+            0
+        } else {
+            cape_negotiation::Config::default().settle_ms
+        },
         ..cape_negotiation::Config::default()
     };
     let negotiator = Negotiator::new(opts.id.clone(), negotiation)?;
@@ -195,6 +199,11 @@ pub async fn run_agent(
     let (tx, rx) = mpsc::channel(INBOUND_CAPACITY);
     let mut link = Link::with_session(session, fleet_id, opts.id.clone(), tx).await?;
     let world = Arc::new(World::new(&fleet.map, fleet.vehicle));
+    {
+        let (w, l) = (world.clone(), languages.clone());
+        // Per-map preparation off the async threads; a failure here only costs time later.
+        let _ = tokio::task::spawn_blocking(move || l.prepare(&w)).await;
+    }
     let goal_place = spec.goal_place(&fleet.map);
     let my_goal = Goal {
         pose: spec.goal_pose,
@@ -220,6 +229,7 @@ pub async fn run_agent(
         plan: None,
         expect: None,
         planning: false,
+        lost_holds: 0,
         pending: None,
         barrier_since: None,
         heard_from_operator: vec![],
@@ -307,6 +317,8 @@ struct Vehicle {
     expect: Option<usize>,
     /// A CaPE round is being computed.
     planning: bool,
+    /// Consecutive steps the guard held the vehicle for a lost peer's last pose.
+    lost_holds: u32,
     /// The step waiting for its motion (lockstep defers it while busy).
     pending: Option<StepStart>,
     /// When the pending step started waiting for the peers' poses.
@@ -373,9 +385,9 @@ impl Vehicle {
     /// The next time the loop must wake without input: the negotiator's timer, or the end
     /// of the pose barrier.
     fn wake_deadline(&self) -> Option<Millis> {
-        let barrier = self.barrier_since.map(|t| {
-            Millis((t + POSE_BARRIER).duration_since(self.started).as_millis() as u64)
-        });
+        let barrier = self
+            .barrier_since
+            .map(|t| Millis((t + POSE_BARRIER).duration_since(self.started).as_millis() as u64));
         match (self.negotiator.next_wakeup(), barrier) {
             (Some(a), Some(b)) => Some(a.min(b)),
             (a, b) => a.or(b),
@@ -400,12 +412,15 @@ impl Vehicle {
                 vec![]
             }
             Inbound::Lost(id) => {
-                // A vehicle that went out through the exit has left the world.
-                let left = self.peers.get(id.as_str()).is_some_and(|p| {
-                    self.fleet.map.places.iter().any(|pl| {
-                        pl.kind == PlaceKind::Exit && pl.pose.distance(&p.pose) < 1.0
-                    })
-                });
+                // A vehicle that went out through the exit has left the world. Its last pose
+                // may be a step short of the exit (the token can overtake the final pose).
+                let near = 2.0 * self.fleet.vehicle.max_step;
+                let left =
+                    self.peers.get(id.as_str()).is_some_and(|p| {
+                        self.fleet.map.places.iter().any(|pl| {
+                            pl.kind == PlaceKind::Exit && pl.pose.distance(&p.pose) <= near
+                        })
+                    });
                 if left {
                     self.peers.remove(&id);
                 } else {
@@ -440,7 +455,10 @@ impl Vehicle {
                 session,
                 turn,
                 text,
-            } => match self.negotiator.submit_utterance(&session, turn, &text, self.now()) {
+            } => match self
+                .negotiator
+                .submit_utterance(&session, turn, &text, self.now())
+            {
                 Ok(actions) => actions,
                 Err(e) => {
                     tracing::info!(%session, error = %e, "utterance not sent");
@@ -558,6 +576,12 @@ impl Vehicle {
             members,
             round,
             utterances,
+            lost: self
+                .peers
+                .iter()
+                .filter(|(_, p)| !p.alive)
+                .map(|(_, p)| p.pose)
+                .collect(),
         }
     }
 
@@ -565,8 +589,15 @@ impl Vehicle {
         let members = req.turn_order.iter().map(|m| m.to_string()).collect();
         let utterances = self.spoken(&req.heard, req.round);
         let snap = self.snapshot(members, req.round, utterances);
-        let my_path = self.plan.as_ref().map(|(t, i)| t[(*i).min(t.len() - 1)..].to_vec());
-        let (world, langs, tx) = (self.world.clone(), self.languages.clone(), self.jobs.clone());
+        let my_path = self
+            .plan
+            .as_ref()
+            .map(|(t, i)| t[(*i).min(t.len() - 1)..].to_vec());
+        let (world, langs, tx) = (
+            self.world.clone(),
+            self.languages.clone(),
+            self.jobs.clone(),
+        );
         let (session, turn) = (req.session, req.turn);
         tokio::task::spawn_blocking(move || {
             let (text, backend) = cape::speak(&world, &snap, &langs, my_path);
@@ -630,7 +661,11 @@ impl Vehicle {
             k: 3,
             seed: self.seed ^ u64::from(self.report.negotiations).wrapping_mul(0x9E37_79B9),
         };
-        let (world, langs, tx) = (self.world.clone(), self.languages.clone(), self.jobs.clone());
+        let (world, langs, tx) = (
+            self.world.clone(),
+            self.languages.clone(),
+            self.jobs.clone(),
+        );
         let step = self.report.steps;
         tokio::task::spawn_blocking(move || {
             let plan = cape::plan_round(&world, &snap, &langs, settings);
@@ -672,7 +707,9 @@ impl Vehicle {
                     *idx = e;
                 }
             }
-            off_plan = timeline.get(*idx).is_some_and(|h| h.distance(&s.pose) > 1.0);
+            off_plan = timeline
+                .get(*idx)
+                .is_some_and(|h| h.distance(&s.pose) > 1.0);
         }
         if off_plan && !self.planning {
             tracing::info!(id = %self.id, "off the plan; planning again");
@@ -789,7 +826,14 @@ impl Vehicle {
         let now = self.now().0;
         let my_step = s.step;
         let lockstep = self.lockstep;
+        // A lost peer's last pose is grown by how far it could have gone since; once that
+        // has held this vehicle for max_hold_steps, it is taken where it was last seen, so
+        // a vehicle never waits forever for a peer that is gone (§7.9).
+        let trust_lost = self.lost_holds >= self.fleet.world.max_hold_steps;
         let verdict = guard::check_step(&self.fleet.vehicle, &s.pose, &next, &self.peers, |p| {
+            if !p.alive && trust_lost {
+                return Age::Steps(1);
+            }
             match (lockstep, p.step) {
                 (true, Some(ps)) => Age::Steps(my_step.saturating_sub(ps) + 1),
                 _ => Age::Millis {
@@ -801,18 +845,29 @@ impl Vehicle {
         match verdict {
             Ok(()) => {
                 self.expect = Some(target);
+                self.lost_holds = 0;
                 (
-                Motion::Waypoint {
-                    x: next.x,
-                    y: next.y,
-                    theta: next.theta,
-                },
-                true,
-                false,
-            )
+                    Motion::Waypoint {
+                        x: next.x,
+                        y: next.y,
+                        theta: next.theta,
+                    },
+                    true,
+                    false,
+                )
             }
             Err(b) => {
                 tracing::info!(id = %self.id, step = s.step, %b, "holding");
+                let for_lost = self.peers.get(&b.peer).is_some_and(|p| !p.alive);
+                if for_lost {
+                    self.lost_holds += 1;
+                    if self.lost_holds == 3 && !self.planning {
+                        // Plan around the gone peer's last pose rather than wait on it.
+                        tracing::info!(id = %self.id, peer = %b.peer, "planning around a lost peer");
+                        let members = vec![self.id.to_string()];
+                        self.start_round(None, vec![], members, self.rounds);
+                    }
+                }
                 (hold(&b.to_string()), false, true)
             }
         }
@@ -825,8 +880,7 @@ impl Vehicle {
             Some(VehicleStatus::Arrived) => true,
             _ => {
                 s.pose.distance(&self.goal.pose) < 1.0
-                    && cape_planner::geom::angle_diff_deg(s.pose.theta, self.goal.pose.theta)
-                        .abs()
+                    && cape_planner::geom::angle_diff_deg(s.pose.theta, self.goal.pose.theta).abs()
                         < 1.0
             }
         };
@@ -851,7 +905,9 @@ fn same_pose(a: &Pose, b: &Pose) -> bool {
 
 async fn sleep_until(start: Instant, at: Option<Millis>) {
     match at {
-        Some(Millis(ms)) => tokio::time::sleep_until((start + Duration::from_millis(ms)).into()).await,
+        Some(Millis(ms)) => {
+            tokio::time::sleep_until((start + Duration::from_millis(ms)).into()).await
+        }
         None => std::future::pending().await,
     }
 }

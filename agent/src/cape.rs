@@ -7,8 +7,8 @@
 //! a blocking thread so its loop keeps answering the network.
 
 use cape_negotiation::backend::{
-    BackendError, Goal, GoalContext, InferredGoal, InstructionContext, LanguageBackend,
-    PeerTrack, ProgramContext, Situation, Spoken, Step, UtteranceContext,
+    BackendError, Goal, GoalContext, InferredGoal, InstructionContext, LanguageBackend, PeerTrack,
+    ProgramContext, Situation, Spoken, Step, UtteranceContext,
 };
 use cape_negotiation::offline::OfflineBackend;
 use cape_planner::collision::World;
@@ -141,6 +141,12 @@ impl Languages {
         Ok(Languages::offline())
     }
 
+    /// Does the per-map work up front (the offline backend's cost-to-go fields), so the
+    /// first negotiation round does not pay for it.
+    pub fn prepare(&self, world: &World) {
+        let _ = self.offline.costmap(world);
+    }
+
     /// Uses `step`'s backend with a custom one (tests and mixed set-ups).
     pub fn with_backend(mut self, step: Step, backend: Arc<dyn LanguageBackend>) -> Languages {
         match step {
@@ -165,7 +171,12 @@ impl Languages {
     pub fn tokens(&self) -> u64 {
         let mut seen: Vec<*const ()> = vec![];
         let mut total = 0;
-        for step in [Step::Utterance, Step::Goal, Step::Instruction, Step::Program] {
+        for step in [
+            Step::Utterance,
+            Step::Goal,
+            Step::Instruction,
+            Step::Program,
+        ] {
             let b = self.backend(step);
             let ptr = Arc::as_ptr(b) as *const ();
             if !seen.contains(&ptr) {
@@ -224,6 +235,8 @@ pub struct Snapshot {
     pub round: u32,
     /// What was said, in order.
     pub utterances: Vec<Spoken>,
+    /// The last poses of peers whose liveliness was lost: obstacles to plan around.
+    pub lost: Vec<Pose>,
 }
 
 impl Snapshot {
@@ -329,11 +342,12 @@ pub fn plan_round(
     };
 
     // 3. Candidates. Members taken to stay where they are block paths like obstacles.
-    let staying: Vec<Pose> = inferred
+    let mut staying: Vec<Pose> = inferred
         .iter()
         .filter(|g| g.goal.is_none())
         .filter_map(|g| situation.pose_of(&g.agent))
         .collect();
+    staying.extend(snap.lost.iter().copied());
     let candidates: Vec<Path> = match &snap.my_goal {
         None => vec![vec![snap.my_pose]],
         Some(goal) => {
@@ -375,7 +389,10 @@ pub fn plan_round(
             .map(|p| (p.id, p.waypoints))
             .collect()
     } else {
-        snap.peers.iter().map(|p| (p.id.clone(), vec![p.pose])).collect()
+        snap.peers
+            .iter()
+            .map(|p| (p.id.clone(), vec![p.pose]))
+            .collect()
     };
 
     // 5. The program. The offline synthesis also conditions the predictions on what was

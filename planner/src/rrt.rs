@@ -563,7 +563,9 @@ impl<'a> Planner<'a> {
             hi,
             scratch: Vec::new(),
             near: Vec::new(),
-            room: params.sample_room.unwrap_or(0.5 * v.footprint.width + v.safety_margin + 0.5 * v.max_step),
+            room: params
+                .sample_room
+                .unwrap_or(0.5 * v.footprint.width + v.safety_margin + 0.5 * v.max_step),
             iteration: 0,
             last_progress: 0,
         }
@@ -707,7 +709,11 @@ impl<'a> Planner<'a> {
                 self.rng.range(self.lo.x, self.hi.x.max(self.lo.x + 1e-9)),
                 self.rng.range(self.lo.y, self.hi.y.max(self.lo.y + 1e-9)),
             );
-            if self.world.static_distance_hint(&p).is_none_or(|d| d >= self.room) {
+            if self
+                .world
+                .static_distance_hint(&p)
+                .is_none_or(|d| d >= self.room)
+            {
                 break;
             }
         }
@@ -1044,7 +1050,11 @@ impl<'a> Planner<'a> {
             }
             let n = steps_needed((w[1] - w[0]).norm(), piece);
             for s in 1..=n {
-                dense.push(if s == n { w[1] } else { lerp(&w[0], &w[1], s as f64 / n as f64) });
+                dense.push(if s == n {
+                    w[1]
+                } else {
+                    lerp(&w[0], &w[1], s as f64 / n as f64)
+                });
                 is_vertex.push(s == n);
             }
         }
@@ -1123,7 +1133,13 @@ impl<'a> Planner<'a> {
             }
         }
         if std::env::var_os("RRT_DEBUG").is_some() {
-            eprintln!("    pull: {} dense -> {} chosen, budget left {} of {}", n, chosen.len(), budget, 8 * n + 64);
+            eprintln!(
+                "    pull: {} dense -> {} chosen, budget left {} of {}",
+                n,
+                chosen.len(),
+                budget,
+                8 * n + 64
+            );
         }
         chosen.into_iter().map(|i| dense[i]).collect()
     }
@@ -1635,6 +1651,14 @@ mod tests {
     }
 }
 
-pub static TIMES: [std::sync::atomic::AtomicU64; 4] = [const { std::sync::atomic::AtomicU64::new(0) }; 4];
+pub static TIMES: [std::sync::atomic::AtomicU64; 4] =
+    [const { std::sync::atomic::AtomicU64::new(0) }; 4];
 struct Timer(std::time::Instant, usize);
-impl Drop for Timer { fn drop(&mut self) { TIMES[self.1].fetch_add(self.0.elapsed().as_nanos() as u64, std::sync::atomic::Ordering::Relaxed); } }
+impl Drop for Timer {
+    fn drop(&mut self) {
+        TIMES[self.1].fetch_add(
+            self.0.elapsed().as_nanos() as u64,
+            std::sync::atomic::Ordering::Relaxed,
+        );
+    }
+}

@@ -56,7 +56,8 @@ async fn one_round() -> Option<Duration> {
                 }
                 _ => None,
             })?;
-            let opened = s.received_at(|m| matches!(m, SessionMsg::Open(o) if o.session == open))?;
+            let opened =
+                s.received_at(|m| matches!(m, SessionMsg::Open(o) if o.session == open))?;
             let decided: Vec<Instant> = s
                 .decision_times
                 .iter()
@@ -99,7 +100,10 @@ fn bench(c: &mut Criterion) {
                 let mut tries = 0;
                 while done < iters {
                     tries += 1;
-                    assert!(tries < iters * 5 + 5, "three-member rounds keep failing to form");
+                    assert!(
+                        tries < iters * 5 + 5,
+                        "three-member rounds keep failing to form"
+                    );
                     if let Some(d) = one_round().await {
                         total += d;
                         done += 1;

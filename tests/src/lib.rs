@@ -110,10 +110,15 @@ impl Observer {
                 session
                     .declare_subscriber(KeyKind::AgentPose.subscription(&fleet))
                     .callback(move |sample| {
-                        let Some(Key::AgentPose(id)) = cape_protocol::parse_key(&f, sample.key_expr().as_str()) else {
+                        let Some(Key::AgentPose(id)) =
+                            cape_protocol::parse_key(&f, sample.key_expr().as_str())
+                        else {
                             return;
                         };
-                        let Ok(p) = decode::<cape_protocol::Pose>(&sample.payload().to_bytes(), Some(id.as_str())) else {
+                        let Ok(p) = decode::<cape_protocol::Pose>(
+                            &sample.payload().to_bytes(),
+                            Some(id.as_str()),
+                        ) else {
                             return;
                         };
                         let pose = Pose::new(p.x, p.y, p.theta);
@@ -141,10 +146,14 @@ impl Observer {
                 session
                     .declare_subscriber(KeyKind::Session.subscription(&fleet))
                     .callback(move |sample| {
-                        let Some(Key::Session(sid)) = cape_protocol::parse_key(&f, sample.key_expr().as_str()) else {
+                        let Some(Key::Session(sid)) =
+                            cape_protocol::parse_key(&f, sample.key_expr().as_str())
+                        else {
                             return;
                         };
-                        if let Ok(m) = decode::<SessionMsg>(&sample.payload().to_bytes(), Some(sid.as_str())) {
+                        if let Ok(m) =
+                            decode::<SessionMsg>(&sample.payload().to_bytes(), Some(sid.as_str()))
+                        {
                             let mut seen = s.lock().expect("observer lock");
                             seen.sessions.push(m);
                             seen.session_times.push(Instant::now());
@@ -161,10 +170,15 @@ impl Observer {
                 session
                     .declare_subscriber(KeyKind::AgentLog.subscription(&f))
                     .callback(move |sample| {
-                        let Some(Key::AgentLog(id)) = cape_protocol::parse_key(&f, sample.key_expr().as_str()) else {
+                        let Some(Key::AgentLog(id)) =
+                            cape_protocol::parse_key(&f, sample.key_expr().as_str())
+                        else {
                             return;
                         };
-                        if let Ok(d) = decode::<cape_protocol::Decision>(&sample.payload().to_bytes(), Some(id.as_str())) {
+                        if let Ok(d) = decode::<cape_protocol::Decision>(
+                            &sample.payload().to_bytes(),
+                            Some(id.as_str()),
+                        ) {
                             let mut seen = s.lock().expect("observer lock");
                             seen.decisions.push(d);
                             seen.decision_times.push(Instant::now());
@@ -195,7 +209,10 @@ pub struct InProcessFleet {
     /// The hub's endpoints.
     pub endpoints: Vec<String>,
     stop: tokio::sync::watch::Sender<bool>,
-    agents: Vec<(String, tokio::task::JoinHandle<Result<AgentReport, cape_agent::AgentError>>)>,
+    agents: Vec<(
+        String,
+        tokio::task::JoinHandle<Result<AgentReport, cape_agent::AgentError>>,
+    )>,
 }
 
 impl InProcessFleet {
@@ -265,9 +282,9 @@ impl InProcessFleet {
         let deadline = tokio::time::Instant::now() + limit;
         loop {
             let done = self.observer.with(|s| {
-                goals.iter().all(|(id, g)| {
-                    s.latest.get(id).is_some_and(|p| p.distance(g) < 1.0)
-                })
+                goals
+                    .iter()
+                    .all(|(id, g)| s.latest.get(id).is_some_and(|p| p.distance(g) < 1.0))
             });
             if done {
                 return;

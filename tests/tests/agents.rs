@@ -60,14 +60,25 @@ fn assert_sessions_well_formed(seen: &Seen) {
         let mut last_turn = None;
         for u in &us {
             let speaker = &open.turn_order[u.turn as usize];
-            assert_eq!(&u.id, speaker, "turn {} of {} spoken by {}", u.turn, open.session, u.id);
-            assert!(last_turn < Some(u.turn), "turns out of order in {}", open.session);
+            assert_eq!(
+                &u.id, speaker,
+                "turn {} of {} spoken by {}",
+                u.turn, open.session, u.id
+            );
+            assert!(
+                last_turn < Some(u.turn),
+                "turns out of order in {}",
+                open.session
+            );
             last_turn = Some(u.turn);
             assert!(!u.text.trim().is_empty());
         }
         let mut sorted = open.turn_order.clone();
         sorted.sort();
-        assert_eq!(sorted, open.members, "turn order is a permutation of the members");
+        assert_eq!(
+            sorted, open.members,
+            "turn order is a permutation of the members"
+        );
     }
 }
 
@@ -128,7 +139,8 @@ async fn crossing_at_an_aisle_end() {
 async fn three_cars() {
     let f = fleet("parking_lot_3car.toml", None);
     let run = InProcessFleet::start(f, &[], Method::Cape).await;
-    run.wait_for_goals(&["car_1", "car_2", "car_3"], EPISODE).await;
+    run.wait_for_goals(&["car_1", "car_2", "car_3"], EPISODE)
+        .await;
     let gap = run.observer.with(|s| {
         assert_sessions_well_formed(s);
         min_gap(s)
@@ -169,7 +181,8 @@ async fn a_peer_that_never_answers() {
     let id = AgentId::new("car_2").expect("id");
     let _token = within(
         "token",
-        mute.liveliness().declare_token(cape_protocol::keys::alive(&fid, &id)),
+        mute.liveliness()
+            .declare_token(cape_protocol::keys::alive(&fid, &id)),
     )
     .await
     .expect("token");
@@ -195,7 +208,9 @@ async fn a_peer_that_never_answers() {
     let _ = announcer.await;
     run.stop().await;
     assert!(
-        sessions.iter().any(|o| o.members.iter().any(|m| m.as_str() == "car_2")),
+        sessions
+            .iter()
+            .any(|o| o.members.iter().any(|m| m.as_str() == "car_2")),
         "car_1 opened a session with the silent peer"
     );
 }
@@ -210,17 +225,29 @@ async fn hostile_publishers_are_dropped_and_counted() {
     // Give the subscriptions time to meet before sending.
     tokio::time::sleep(Duration::from_millis(500)).await;
     let spoof = cape_protocol::Pose::new(AgentId::new("car_9").expect("id"), 1, 1300.0, 905.0, 0.0);
-    let mut bad_version = serde_json::to_value(
-        cape_protocol::Pose::new(AgentId::new("intruder").expect("id"), 2, 1300.0, 905.0, 0.0),
-    )
+    let mut bad_version = serde_json::to_value(cape_protocol::Pose::new(
+        AgentId::new("intruder").expect("id"),
+        2,
+        1300.0,
+        905.0,
+        0.0,
+    ))
     .expect("json");
     bad_version["v"] = serde_json::json!(PROTOCOL_VERSION + 1);
     let oversized = vec![b' '; cape_protocol::MAX_MESSAGE_BYTES + 10];
     for _ in 0..3 {
-        within("put", foreign.put(&key, "{not json")).await.expect("put");
-        within("put", foreign.put(&key, bad_version.to_string())).await.expect("put");
-        within("put", foreign.put(&key, oversized.clone())).await.expect("put");
-        within("put", foreign.put(&key, encode(&spoof))).await.expect("put");
+        within("put", foreign.put(&key, "{not json"))
+            .await
+            .expect("put");
+        within("put", foreign.put(&key, bad_version.to_string()))
+            .await
+            .expect("put");
+        within("put", foreign.put(&key, oversized.clone()))
+            .await
+            .expect("put");
+        within("put", foreign.put(&key, encode(&spoof)))
+            .await
+            .expect("put");
     }
     run.wait_for_goals(&["car_1"], EPISODE).await;
     let reports = run.stop().await;

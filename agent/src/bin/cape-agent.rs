@@ -88,7 +88,10 @@ fn bad(msg: impl std::fmt::Display) -> anyhow::Error {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     init_logging();
-    let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: cannot start the async runtime: {e}");
@@ -149,15 +152,16 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
                 languages: None,
                 seed,
             };
-            let report = run_agent(opts, session, shutdown_signal())
-                .await
-                .map_err(|e| match e {
-                    cape_agent::AgentError::UnknownAgent { .. }
-                    | cape_agent::AgentError::BadFleetName(..)
-                    | cape_agent::AgentError::Language(_)
-                    | cape_agent::AgentError::Negotiation(_) => bad(e),
-                    other => anyhow::Error::new(other),
-                })?;
+            let report =
+                run_agent(opts, session, shutdown_signal())
+                    .await
+                    .map_err(|e| match e {
+                        cape_agent::AgentError::UnknownAgent { .. }
+                        | cape_agent::AgentError::BadFleetName(..)
+                        | cape_agent::AgentError::Language(_)
+                        | cape_agent::AgentError::Negotiation(_) => bad(e),
+                        other => anyhow::Error::new(other),
+                    })?;
             tracing::info!(
                 id = %report.id,
                 outcome = ?report.outcome,
@@ -250,13 +254,14 @@ async fn say(
 async fn shutdown_signal() {
     #[cfg(unix)]
     {
-        let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(t) => t,
-            Err(_) => {
-                let _ = tokio::signal::ctrl_c().await;
-                return;
-            }
-        };
+        let mut term =
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(t) => t,
+                Err(_) => {
+                    let _ = tokio::signal::ctrl_c().await;
+                    return;
+                }
+            };
         tokio::select! {
             _ = tokio::signal::ctrl_c() => {}
             _ = term.recv() => {}

@@ -22,7 +22,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "cape-plan", version, about = "CaPE planner and verifier on scene files")]
+#[command(
+    name = "cape-plan",
+    version,
+    about = "CaPE planner and verifier on scene files"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -117,7 +121,10 @@ fn plan_scene(scene: &Scene, k: usize, seed: u64) -> Result<Planned, Failure> {
     let (candidates, classes) = match &scene.agent.candidates {
         Some(given) => {
             let space = HomotopySpace::new(&world);
-            let classes = given.iter().map(|p| space.class_of(p).to_string()).collect();
+            let classes = given
+                .iter()
+                .map(|p| space.class_of(p).to_string())
+                .collect();
             (given.clone(), classes)
         }
         None => {
