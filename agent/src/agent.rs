@@ -422,7 +422,7 @@ impl Vehicle {
                         })
                     });
                 if left {
-                    self.peers.remove(&id);
+                    self.peers.depart(&id);
                 } else {
                     self.peers.on_lost(&id);
                 }

@@ -37,12 +37,16 @@ pub enum PoseRejection {
     Stale,
     /// A coordinate is not finite.
     NotFinite,
+    /// The sender left the world (through the exit) and has not come back alive; a late
+    /// pose of it must not bring back a ghost.
+    Departed,
 }
 
 /// Every peer this agent has heard of, by id.
 #[derive(Debug, Clone, Default)]
 pub struct PeerTable {
     peers: BTreeMap<AgentId, PeerState>,
+    departed: std::collections::BTreeSet<AgentId>,
 }
 
 impl PeerTable {
@@ -60,6 +64,9 @@ impl PeerTable {
         let pose = Pose::new(msg.x, msg.y, msg.theta);
         if !pose.is_finite() {
             return Err(PoseRejection::NotFinite);
+        }
+        if self.departed.contains(&msg.id) {
+            return Err(PoseRejection::Departed);
         }
         let entry = self.peers.entry(msg.id.clone());
         let state = match entry {
@@ -102,6 +109,7 @@ impl PeerTable {
 
     /// Marks a peer alive (its liveliness token appeared).
     pub fn on_alive(&mut self, id: &AgentId) {
+        self.departed.remove(id);
         if let Some(p) = self.peers.get_mut(id) {
             p.alive = true;
         }
@@ -137,9 +145,11 @@ impl PeerTable {
         self.peers.is_empty()
     }
 
-    /// Forgets a peer entirely (one that exited the world).
-    pub fn remove(&mut self, id: &AgentId) {
+    /// Forgets a peer that left the world (through the exit): its late poses are ignored
+    /// until its liveliness token appears again.
+    pub fn depart(&mut self, id: &AgentId) {
         self.peers.remove(id);
+        self.departed.insert(id.clone());
     }
 }
 
@@ -182,6 +192,21 @@ mod tests {
         t.on_lost(&id);
         assert!(!t.get("car_2").unwrap().alive);
         assert_eq!(t.get("car_2").unwrap().pose.x, 10.0);
+    }
+
+    #[test]
+    fn a_departed_peer_stays_gone_until_alive_again() {
+        let mut t = PeerTable::new();
+        t.on_pose(&msg("car_3", 1, 1, 10.0), 0).unwrap();
+        let id = AgentId::new("car_3").unwrap();
+        t.depart(&id);
+        assert_eq!(
+            t.on_pose(&msg("car_3", 2, 2, 11.0), 1).unwrap_err(),
+            PoseRejection::Departed
+        );
+        assert!(t.get("car_3").is_none());
+        t.on_alive(&id);
+        assert!(t.on_pose(&msg("car_3", 3, 3, 12.0), 2).is_ok());
     }
 
     #[test]

@@ -66,8 +66,10 @@ pub async fn open_peer(endpoints: &[String]) -> Session {
 pub struct Seen {
     /// Every pose, in arrival order.
     pub poses: Vec<cape_protocol::Pose>,
-    /// The latest pose of each vehicle.
+    /// The latest pose of each vehicle in the world.
     pub latest: BTreeMap<String, Pose>,
+    /// Vehicles that left through the exit.
+    pub exited: Vec<String>,
     /// Smallest footprint gap between any two vehicles' latest poses, and who.
     pub min_gap: Option<(f64, String, String)>,
     /// Every session message, in arrival order.
@@ -95,12 +97,22 @@ impl Seen {
 pub struct Observer {
     seen: Arc<Mutex<Seen>>,
     _subs: Vec<zenoh::pubsub::Subscriber<()>>,
+    _liveliness: zenoh::pubsub::Subscriber<()>,
 }
 
 impl Observer {
-    /// Subscribes on `session` to `fleet`'s traffic; gaps are measured with `footprint`.
-    pub async fn new(session: &Session, fleet: &str, footprint: Footprint) -> Observer {
+    /// Subscribes on `session` to `fleet`'s traffic; gaps are measured with `footprint`. A
+    /// vehicle whose liveliness goes away within a step of one of `exits` has left the world
+    /// and is no longer measured against.
+    pub async fn new(
+        session: &Session,
+        fleet: &str,
+        footprint: Footprint,
+        exits: Vec<Pose>,
+        max_step: f64,
+    ) -> Observer {
         let fleet = FleetId::new(fleet).expect("fleet id");
+        let fleet_id = fleet.clone();
         let seen = Arc::new(Mutex::new(Seen::default()));
         let mut subs = vec![];
         let (s, f) = (seen.clone(), fleet.clone());
@@ -123,11 +135,18 @@ impl Observer {
                         };
                         let pose = Pose::new(p.x, p.y, p.theta);
                         let mut seen = s.lock().expect("observer lock");
+                        if seen.exited.iter().any(|e| e == id.as_str()) {
+                            // A late pose of a vehicle that has left the world.
+                            return;
+                        }
                         for (other, op) in &seen.latest.clone() {
                             if other == id.as_str() {
                                 continue;
                             }
                             let gap = footprint_gap(&footprint, &pose, &footprint, op);
+                            if gap <= 0.0 {
+                                eprintln!("contact: {id} at {pose:?} and {other} at {op:?}");
+                            }
                             if seen.min_gap.as_ref().is_none_or(|(g, _, _)| gap < *g) {
                                 seen.min_gap = Some((gap, id.to_string(), other.clone()));
                             }
@@ -188,7 +207,39 @@ impl Observer {
             .await
             .expect("subscribe decisions"),
         );
-        Observer { seen, _subs: subs }
+        let s = seen.clone();
+        let liveliness = within(
+            "subscribe liveliness",
+            session
+                .liveliness()
+                .declare_subscriber(KeyKind::AgentAlive.subscription(&fleet_id))
+                .callback(move |sample| {
+                    if sample.kind() != zenoh::sample::SampleKind::Delete {
+                        return;
+                    }
+                    let Some(Key::AgentAlive(id)) =
+                        cape_protocol::parse_key(&fleet_id, sample.key_expr().as_str())
+                    else {
+                        return;
+                    };
+                    let mut seen = s.lock().expect("observer lock");
+                    let gone = seen
+                        .latest
+                        .get(id.as_str())
+                        .is_some_and(|p| exits.iter().any(|e| e.distance(p) <= 2.0 * max_step));
+                    if gone {
+                        seen.latest.remove(id.as_str());
+                        seen.exited.push(id.to_string());
+                    }
+                }),
+        )
+        .await
+        .expect("subscribe liveliness");
+        Observer {
+            seen,
+            _subs: subs,
+            _liveliness: liveliness,
+        }
     }
 
     /// Runs `f` on what was seen so far.
@@ -197,9 +248,14 @@ impl Observer {
     }
 }
 
+/// Fleets run one at a time: their bodies step on the wall clock, and two fleets sharing a
+/// 2-core machine would slow each other into timeouts.
+static ONE_FLEET_AT_A_TIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 /// A fleet of in-process agents with kinematic bodies, each on its own Zenoh session, all
 /// connected to one hub, plus an observer on the hub.
 pub struct InProcessFleet {
+    _turn: tokio::sync::MutexGuard<'static, ()>,
     /// The fleet.
     pub fleet: Arc<Fleet>,
     /// What the hub saw.
@@ -219,11 +275,27 @@ impl InProcessFleet {
     /// Starts every agent of `fleet` listed in `ids` (all when empty).
     pub async fn start(fleet: Fleet, ids: &[&str], method: Method) -> InProcessFleet {
         init_logging();
+        let turn = ONE_FLEET_AT_A_TIME.lock().await;
         let fleet = Arc::new(fleet);
         let (hub, endpoints) = open_hub().await;
-        let observer = Observer::new(&hub, &fleet.name, fleet.vehicle.footprint).await;
+        let exits = fleet
+            .map
+            .places
+            .iter()
+            .filter(|p| p.kind == cape_planner::map::PlaceKind::Exit)
+            .map(|p| p.pose)
+            .collect();
+        let observer = Observer::new(
+            &hub,
+            &fleet.name,
+            fleet.vehicle.footprint,
+            exits,
+            fleet.vehicle.max_step,
+        )
+        .await;
         let (stop, _) = tokio::sync::watch::channel(false);
         let mut this = InProcessFleet {
+            _turn: turn,
             fleet: fleet.clone(),
             observer,
             hub,
@@ -282,16 +354,19 @@ impl InProcessFleet {
         let deadline = tokio::time::Instant::now() + limit;
         loop {
             let done = self.observer.with(|s| {
-                goals
-                    .iter()
-                    .all(|(id, g)| s.latest.get(id).is_some_and(|p| p.distance(g) < 1.0))
+                goals.iter().all(|(id, g)| {
+                    s.exited.contains(id) || s.latest.get(id).is_some_and(|p| p.distance(g) < 1.0)
+                })
             });
             if done {
                 return;
             }
             if tokio::time::Instant::now() > deadline {
                 let latest = self.observer.with(|s| format!("{:?}", s.latest));
-                panic!("vehicles {ids:?} did not all reach their goals within {limit:?}; last poses {latest}");
+                panic!(
+                    "vehicles {ids:?} did not all reach their goals within {limit:?} (waited {:?}); last poses {latest}",
+                    limit + (tokio::time::Instant::now() - deadline)
+                );
             }
             tokio::time::sleep(Duration::from_millis(50)).await;
         }

@@ -83,6 +83,9 @@ fn assert_sessions_well_formed(seen: &Seen) {
 }
 
 fn min_gap(seen: &Seen) -> f64 {
+    if let Some((g, a, b)) = &seen.min_gap {
+        eprintln!("smallest gap seen: {g:.1} between {a} and {b}");
+    }
     seen.min_gap.as_ref().map_or(f64::INFINITY, |(g, _, _)| *g)
 }
 
