@@ -150,6 +150,12 @@ pub enum AgentError {
     Body(BodyError),
 }
 
+/// Steps a vehicle holds at start, so the peers' poses are in before it moves.
+const DISCOVERY_STEPS: u64 = 2;
+
+/// Steps a vehicle waits for the first pose of a peer whose liveliness token it has seen.
+const UNPLACED_WAIT_STEPS: u64 = 10;
+
 /// How long, in lockstep, the agent waits for its live peers' poses of a step before it
 /// decides without them.
 const POSE_BARRIER: Duration = Duration::from_millis(1000);
@@ -230,6 +236,7 @@ pub async fn run_agent(
         expect: None,
         planning: false,
         lost_holds: 0,
+        unplaced: std::collections::BTreeMap::new(),
         pending: None,
         barrier_since: None,
         heard_from_operator: vec![],
@@ -319,6 +326,9 @@ struct Vehicle {
     planning: bool,
     /// Consecutive steps the guard held the vehicle for a lost peer's last pose.
     lost_holds: u32,
+    /// Peers whose liveliness token is known but whose pose is not, with the step their
+    /// token appeared: a vehicle cannot keep clear of a peer it cannot place.
+    unplaced: std::collections::BTreeMap<AgentId, u64>,
     /// The step waiting for its motion (lockstep defers it while busy).
     pending: Option<StepStart>,
     /// When the pending step started waiting for the peers' poses.
@@ -402,6 +412,7 @@ impl Vehicle {
                     tracing::debug!(peer = %p.id, ?why, "pose not taken");
                     return vec![];
                 }
+                self.unplaced.remove(&p.id);
                 if !self.method.negotiates() {
                     return vec![];
                 }
@@ -409,6 +420,10 @@ impl Vehicle {
             }
             Inbound::Alive(id) => {
                 self.peers.on_alive(&id);
+                if self.peers.get(id.as_str()).is_none() {
+                    // Alive but not yet placed: wait for its first pose (bounded).
+                    self.unplaced.insert(id, self.report.steps);
+                }
                 vec![]
             }
             Inbound::Lost(id) => {
@@ -814,6 +829,14 @@ impl Vehicle {
         let Some(next) = timeline.get(idx + 1).copied() else {
             return (hold("at goal"), false, false);
         };
+        // The first steps, and while an announced peer has no pose yet: discovery. Bounded,
+        // so a token without poses (a foreign node) cannot stop the fleet.
+        let step = s.step;
+        self.unplaced
+            .retain(|_, since| step.saturating_sub(*since) < UNPLACED_WAIT_STEPS);
+        if step <= DISCOVERY_STEPS || !self.unplaced.is_empty() {
+            return (hold("discovering peers"), false, false);
+        }
         if same_pose(&next, &s.pose) {
             // A planned wait: stay, and advance along the timeline.
             if let Some((_, i)) = &mut self.plan {
@@ -830,18 +853,26 @@ impl Vehicle {
         // has held this vehicle for max_hold_steps, it is taken where it was last seen, so
         // a vehicle never waits forever for a peer that is gone (§7.9).
         let trust_lost = self.lost_holds >= self.fleet.world.max_hold_steps;
-        let verdict = guard::check_step(&self.fleet.vehicle, &s.pose, &next, &self.peers, |p| {
-            if !p.alive && trust_lost {
-                return Age::Steps(1);
-            }
-            match (lockstep, p.step) {
-                (true, Some(ps)) => Age::Steps(my_step.saturating_sub(ps) + 1),
-                _ => Age::Millis {
-                    elapsed: now.saturating_sub(p.received_ms),
-                    step_ms,
-                },
-            }
-        });
+        let lookahead = if lockstep { 1 } else { 2 };
+        let verdict = guard::check_step(
+            &self.fleet.vehicle,
+            &s.pose,
+            &next,
+            &self.peers,
+            lookahead,
+            |p| {
+                if !p.alive && trust_lost {
+                    return Age::Steps(1);
+                }
+                match (lockstep, p.step) {
+                    (true, Some(ps)) => Age::Steps(my_step.saturating_sub(ps) + 1),
+                    _ => Age::Millis {
+                        elapsed: now.saturating_sub(p.received_ms),
+                        step_ms,
+                    },
+                }
+            },
+        );
         match verdict {
             Ok(()) => {
                 self.expect = Some(target);

@@ -49,10 +49,13 @@ pub trait Body: Send {
 }
 
 /// A body that integrates its own motion at a fixed rate: each step it moves to the
-/// commanded waypoint (never further than `max_step`) or holds.
+/// commanded waypoint (never further than `max_step`) or holds. The move takes the whole
+/// step: the pose reported at the start of the next step is where the command led.
 #[derive(Debug)]
 pub struct KinematicBody {
     pose: Pose,
+    /// Where the current step's command leads.
+    target: Option<Pose>,
     step: u64,
     max_step: f64,
     interval: tokio::time::Interval,
@@ -66,13 +69,14 @@ impl KinematicBody {
         interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         KinematicBody {
             pose: start,
+            target: None,
             step: 0,
             max_step: vehicle.max_step,
             interval,
         }
     }
 
-    /// The current pose.
+    /// The pose at the start of the current step.
     pub fn pose(&self) -> Pose {
         self.pose
     }
@@ -81,6 +85,9 @@ impl KinematicBody {
 impl Body for KinematicBody {
     async fn next_step(&mut self) -> Result<StepStart, BodyError> {
         self.interval.tick().await;
+        if let Some(t) = self.target.take() {
+            self.pose = t;
+        }
         self.step += 1;
         Ok(StepStart {
             step: self.step,
@@ -97,7 +104,7 @@ impl Body for KinematicBody {
             }
             let d = self.pose.distance(&target);
             // A body cannot jump: a longer command moves max_step towards the target.
-            self.pose = if d <= self.max_step * (1.0 + 1e-9) {
+            self.target = Some(if d <= self.max_step * (1.0 + 1e-9) {
                 target
             } else {
                 let f = self.max_step / d;
@@ -106,7 +113,7 @@ impl Body for KinematicBody {
                     self.pose.y + (target.y - self.pose.y) * f,
                     target.theta,
                 )
-            };
+            });
         }
         Ok(())
     }
@@ -199,32 +206,25 @@ mod tests {
     async fn kinematic_moves_at_most_max_step() {
         let v = VehicleParams::default();
         let mut b = KinematicBody::new(Pose::new(0.0, 0.0, 0.0), &v, 5.0);
+        let to = |x: f64| Motion::Waypoint {
+            x,
+            y: 0.0,
+            theta: 0.0,
+        };
+        assert_eq!(b.next_step().await.unwrap().step, 1);
+        b.command(1, &to(100.0)).await.unwrap();
+        // The move takes the whole step: it shows at the next step's start.
+        assert_eq!(b.pose().x, 0.0);
+        assert_eq!(b.next_step().await.unwrap().pose.x, 100.0);
+        b.command(2, &to(1100.0)).await.unwrap();
         let s = b.next_step().await.unwrap();
-        assert_eq!(s.step, 1);
-        b.command(
-            1,
-            &Motion::Waypoint {
-                x: 100.0,
-                y: 0.0,
-                theta: 0.0,
-            },
-        )
-        .await
-        .unwrap();
-        assert_eq!(b.pose().x, 100.0);
-        b.command(
-            2,
-            &Motion::Waypoint {
-                x: 1100.0,
-                y: 0.0,
-                theta: 0.0,
-            },
-        )
-        .await
-        .unwrap();
-        assert!((b.pose().x - 250.0).abs() < 1e-9);
+        assert!(
+            (s.pose.x - 250.0).abs() < 1e-9,
+            "clamped to max_step: {s:?}"
+        );
         b.command(3, &Motion::Hold { reason: None }).await.unwrap();
-        assert!((b.pose().x - 250.0).abs() < 1e-9);
-        assert_eq!(b.next_step().await.unwrap().step, 2);
+        let s = b.next_step().await.unwrap();
+        assert!((s.pose.x - 250.0).abs() < 1e-9);
+        assert_eq!(s.step, 4);
     }
 }

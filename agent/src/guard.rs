@@ -53,18 +53,23 @@ impl std::fmt::Display for Blocked {
 
 /// Checks my step `from → to` against every known peer. `age_of` says how old each peer's
 /// pose is.
+///
+/// `lookahead` is how many steps of the peer's last velocity its footprint is swept over:
+/// 1 in lockstep (every vehicle moves through the same step), 2 when vehicles step on their
+/// own clocks, since a peer may be anywhere in its current step as well as the next.
 pub fn check_step(
     vehicle: &VehicleParams,
     from: &Pose,
     to: &Pose,
     peers: &PeerTable,
+    lookahead: u32,
     age_of: impl Fn(&PeerState) -> Age,
 ) -> Result<(), Blocked> {
     let fp = &vehicle.footprint;
     let mut worst: Option<Blocked> = None;
     for (id, peer) in peers.iter() {
         let grow = stale_growth(vehicle, age_of(peer));
-        let ahead = extrapolate(vehicle, peer);
+        let ahead = extrapolate(vehicle, peer, f64::from(lookahead.max(1)));
         // The peer may keep going or stop: the step must be safe against both.
         let gap = step_separation(fp, from, to, fp, &peer.pose, &ahead)
             .min(step_separation(fp, from, to, fp, &peer.pose, &peer.pose))
@@ -73,9 +78,20 @@ pub fn check_step(
             continue;
         }
         let now_gap = footprint_gap(fp, from, fp, &peer.pose) - grow;
-        // (step_separation may read up to its tolerance low; do not call that closer.)
-        if gap >= now_gap - SEPARATION_TOLERANCE - 1e-6 {
-            // Not closer than already: moving away (or sideways) is allowed.
+        let end_gap = footprint_gap(fp, to, fp, &peer.pose) - grow;
+        // (step_separation may read up to its tolerance low; do not call that closer.) In
+        // contact already, only a step that ends further apart is a way out, never one
+        // that drives on through the peer.
+        // Judged on the exact end gap, so the swept bound's tolerance cannot let a vehicle
+        // creep closer half a unit at a time.
+        let not_closer =
+            end_gap >= now_gap - 1e-9 && gap >= now_gap.min(end_gap) - SEPARATION_TOLERANCE - 1e-6;
+        let way_out = if now_gap > 0.0 {
+            not_closer
+        } else {
+            end_gap > now_gap + 1e-6
+        };
+        if way_out {
             continue;
         }
         if worst.as_ref().is_none_or(|w| gap < w.gap) {
@@ -92,13 +108,13 @@ pub fn check_step(
     }
 }
 
-/// Where the peer is after one more step at its last observed velocity (clamped to
-/// `max_step`; a jump longer than that is not believed and the peer is taken to stay).
-fn extrapolate(vehicle: &VehicleParams, peer: &PeerState) -> Pose {
+/// Where the peer is after `steps` more steps at its last observed velocity (a jump longer
+/// than `max_step` is not believed and the peer is taken to stay).
+fn extrapolate(vehicle: &VehicleParams, peer: &PeerState, steps: f64) -> Pose {
     match peer.previous {
         Some(prev) if prev.distance(&peer.pose) <= vehicle.max_step * 1.05 => Pose::new(
-            2.0 * peer.pose.x - prev.x,
-            2.0 * peer.pose.y - prev.y,
+            peer.pose.x + (peer.pose.x - prev.x) * steps,
+            peer.pose.y + (peer.pose.y - prev.y) * steps,
             peer.pose.theta,
         ),
         _ => peer.pose,
@@ -146,12 +162,12 @@ mod tests {
         let peers = table(&[("car_2", [1000.0, 500.0, 0.0])]);
         let from = Pose::new(400.0, 500.0, 0.0);
         let to = Pose::new(500.0, 500.0, 0.0);
-        let b = check_step(&v, &from, &to, &peers, |_| Age::Steps(1)).unwrap_err();
+        let b = check_step(&v, &from, &to, &peers, 1, |_| Age::Steps(1)).unwrap_err();
         assert_eq!(b.peer, "car_2");
         assert!(b.gap < 60.0);
         // Backing away is allowed even though it is still close.
         let back = Pose::new(350.0, 500.0, 0.0);
-        assert!(check_step(&v, &to, &back, &peers, |_| Age::Steps(1)).is_ok());
+        assert!(check_step(&v, &to, &back, &peers, 1, |_| Age::Steps(1)).is_ok());
     }
 
     #[test]
@@ -174,7 +190,7 @@ mod tests {
             .unwrap();
         let from = Pose::new(0.0, 500.0, 0.0);
         let to = Pose::new(150.0, 500.0, 0.0);
-        assert!(check_step(&v, &from, &to, &peers, |_| Age::Steps(1)).is_err());
+        assert!(check_step(&v, &from, &to, &peers, 1, |_| Age::Steps(1)).is_err());
     }
 
     #[test]
@@ -184,7 +200,7 @@ mod tests {
         let peers = table(&[("car_2", [600.0, 870.0, 180.0])]);
         let from = Pose::new(0.0, 500.0, 0.0);
         let to = Pose::new(150.0, 500.0, 0.0);
-        assert!(check_step(&v, &from, &to, &peers, |_| Age::Steps(1)).is_ok());
+        assert!(check_step(&v, &from, &to, &peers, 1, |_| Age::Steps(1)).is_ok());
     }
 
     #[test]
@@ -194,7 +210,7 @@ mod tests {
         let from = Pose::new(100.0, 500.0, 0.0);
         let to = Pose::new(200.0, 500.0, 0.0);
         // Fresh: gap 250 after the step, fine. Three steps old: grown by 300, blocked.
-        assert!(check_step(&v, &from, &to, &peers, |_| Age::Steps(1)).is_ok());
-        assert!(check_step(&v, &from, &to, &peers, |_| Age::Steps(4)).is_err());
+        assert!(check_step(&v, &from, &to, &peers, 1, |_| Age::Steps(1)).is_ok());
+        assert!(check_step(&v, &from, &to, &peers, 1, |_| Age::Steps(4)).is_err());
     }
 }
