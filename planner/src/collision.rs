@@ -372,15 +372,9 @@ impl World {
             let mut buf = [Point::origin(); 16];
             let hull = swept_hull(fp, &prev_pose, &next_pose, &mut buf);
             let c = if static_ok {
-                let mut c = self.solids_clearance(
-                    hull,
-                    growth,
-                    best.distance,
-                    stop,
-                    &self.extra,
-                    self.solids.len(),
-                    false,
-                );
+                let q = HullQuery::new(hull, growth, stop);
+                let mut c =
+                    self.solids_clearance(&q, best.distance, &self.extra, self.solids.len(), false);
                 if c.distance > stop.unwrap_or(f64::INFINITY) {
                     // The static part is only known to be at least `stop`.
                     c.distance = stop.unwrap_or(f64::INFINITY);
@@ -432,21 +426,14 @@ impl World {
                 nearest,
             };
         }
-        let c = self.solids_clearance(hull, growth, best, stop, &self.solids, 0, true);
+        let q = HullQuery::new(hull, growth, stop);
+        let c = self.solids_clearance(&q, best, &self.solids, 0, true);
         if c.distance < best {
             best = c.distance;
             nearest = c.nearest;
         }
         if best > 0.0 && !self.extra.is_empty() && !stop.is_some_and(|s| best < s) {
-            let c = self.solids_clearance(
-                hull,
-                growth,
-                best,
-                stop,
-                &self.extra,
-                self.solids.len(),
-                false,
-            );
+            let c = self.solids_clearance(&q, best, &self.extra, self.solids.len(), false);
             if c.distance < best {
                 best = c.distance;
                 nearest = c.nearest;
@@ -459,16 +446,14 @@ impl World {
     }
 
     /// Clearance of a grown convex hull to `solids` (whose first has obstacle index `base`);
-    /// solids whose box is further than `best` are not measured, nor (with `stop`) convex
-    /// solids a separating axis proves at least `stop` away. `binned` says `solids` are the
-    /// map's (so the grid's bins index them). Reports `best` and [`Nearest::Nothing`] when
-    /// none is closer.
+    /// solids whose box is further than `best` are not measured, nor (with a stop
+    /// distance) convex solids a separating axis proves at least that far. `binned` says
+    /// `solids` are the map's (so the grid's bins index them). Reports `best` and
+    /// [`Nearest::Nothing`] when none is closer.
     fn solids_clearance(
         &self,
-        hull: &[Point],
-        growth: f64,
+        q: &HullQuery<'_>,
         best: f64,
-        stop: Option<f64>,
         solids: &[Solid],
         base: usize,
         binned: bool,
@@ -477,12 +462,11 @@ impl World {
             distance: best,
             nearest: Nearest::Nothing,
         };
-        let aabb = Aabb::of(hull);
         // The map's obstacles near the hull, through the bins, when the question is local.
         if binned {
-            if let (Some(st), Some(g)) = (stop, self.grid.get().and_then(|g| g.as_ref())) {
-                let used = g.bins.for_each_near(&aabb, st + growth, |i| {
-                    !self.one_solid(hull, &aabb, growth, stop, &solids[i], base + i, &mut acc)
+            if let (Some(st), Some(g)) = (q.stop, self.grid.get().and_then(|g| g.as_ref())) {
+                let used = g.bins.for_each_near(&q.aabb, st + q.growth, |i| {
+                    !one_solid(q, &solids[i], base + i, &mut acc)
                 });
                 if used.is_some() {
                     return acc;
@@ -490,43 +474,11 @@ impl World {
             }
         }
         for (i, s) in solids.iter().enumerate() {
-            if self.one_solid(hull, &aabb, growth, stop, s, base + i, &mut acc) {
+            if one_solid(q, s, base + i, &mut acc) {
                 break;
             }
         }
         acc
-    }
-
-    /// Measures one solid into `acc`; true when the search can stop (touching, or below
-    /// `stop`).
-    #[allow(clippy::too_many_arguments)]
-    fn one_solid(
-        &self,
-        hull: &[Point],
-        aabb: &Aabb,
-        growth: f64,
-        stop: Option<f64>,
-        s: &Solid,
-        index: usize,
-        acc: &mut Clearance,
-    ) -> bool {
-        let best = acc.distance;
-        if aabb.gap_at_least(&s.aabb, best + growth + s.offset) {
-            return false;
-        }
-        if let Some(st) = stop {
-            let need = st.min(best) + growth + s.offset;
-            if s.convex && need > 0.0 && separated_by_at_least(hull, &s.polygon, need) {
-                return false;
-            }
-        }
-        let d = (polygon_distance(hull, &s.polygon, s.convex) - growth - s.offset).max(0.0);
-        if d < best {
-            acc.distance = d;
-            acc.nearest = Nearest::Obstacle(index);
-            return d == 0.0 || stop.is_some_and(|st| d < st);
-        }
-        false
     }
 
     /// A cheap lower bound on the distance from the point `p` to the nearest map obstacle
@@ -679,6 +631,48 @@ enum Verdict {
     Unknown,
 }
 
+/// A swept hull being measured: the hull, its box, the growth the exact test subtracts,
+/// and the distance below which the caller stops caring (when it does).
+struct HullQuery<'a> {
+    hull: &'a [Point],
+    aabb: Aabb,
+    growth: f64,
+    stop: Option<f64>,
+}
+
+impl<'a> HullQuery<'a> {
+    fn new(hull: &'a [Point], growth: f64, stop: Option<f64>) -> HullQuery<'a> {
+        HullQuery {
+            hull,
+            aabb: Aabb::of(hull),
+            growth,
+            stop,
+        }
+    }
+}
+
+/// Measures one solid into `acc`; true when the search can stop (touching, or below the
+/// stop distance).
+fn one_solid(q: &HullQuery<'_>, s: &Solid, index: usize, acc: &mut Clearance) -> bool {
+    let best = acc.distance;
+    if q.aabb.gap_at_least(&s.aabb, best + q.growth + s.offset) {
+        return false;
+    }
+    if let Some(st) = q.stop {
+        let need = st.min(best) + q.growth + s.offset;
+        if s.convex && need > 0.0 && separated_by_at_least(q.hull, &s.polygon, need) {
+            return false;
+        }
+    }
+    let d = (polygon_distance(q.hull, &s.polygon, s.convex) - q.growth - s.offset).max(0.0);
+    if d < best {
+        acc.distance = d;
+        acc.nearest = Nearest::Obstacle(index);
+        return d == 0.0 || q.stop.is_some_and(|st| d < st);
+    }
+    false
+}
+
 /// The convex hull of the footprints at `p0` and `p1`, written to `buf`. A step that does
 /// not turn and moves along (or not at all) its heading gives the one long rectangle
 /// directly; anything else goes through the general hull.
@@ -795,7 +789,11 @@ impl Bins {
         within: f64,
         mut f: impl FnMut(usize) -> bool,
     ) -> Option<()> {
-        if !(within <= self.reach) || !aabb.min.x.is_finite() || !aabb.max.y.is_finite() {
+        if within.is_nan()
+            || within > self.reach
+            || !aabb.min.x.is_finite()
+            || !aabb.max.y.is_finite()
+        {
             return None;
         }
         let clamp = |v: f64, n: usize| ((v / self.tile).floor().max(0.0) as usize).min(n - 1);

@@ -477,6 +477,23 @@ impl HomotopySpace {
         }
     }
 
+    /// Which side of every cut's line `p` is on, one bit per hole (bit `h` set on the side
+    /// that [`segment_crossings`](Self::segment_crossings) calls positive); `None` with more
+    /// than 64 holes. A segment whose ends have equal masks crosses no cut.
+    pub fn side_mask(&self, p: &Point) -> Option<u64> {
+        if self.cuts.len() > 64 {
+            return None;
+        }
+        let mut m = 0u64;
+        for (i, cut) in self.cuts.iter().enumerate() {
+            let c = cut.b - cut.a;
+            if c.x * (p.y - cut.a.y) - c.y * (p.x - cut.a.x) >= 0.0 {
+                m |= 1 << i;
+            }
+        }
+        Some(m)
+    }
+
     /// The class of the polyline through `points`.
     pub fn class_of_points(&self, points: &[Point]) -> HomotopyClass {
         let mut class = HomotopyClass::empty();
@@ -643,7 +660,7 @@ fn ray_hits_box(o: &Point, dx: f64, dy: f64, t_max: f64, b: &(Point, Point)) -> 
 /// horizontal line through it (a line that avoids the vertices).
 fn interior_point(poly: &[Point]) -> Option<Point> {
     let (lo, hi) = bbox(poly);
-    if !(hi.y > lo.y) {
+    if hi.y.is_nan() || lo.y.is_nan() || hi.y <= lo.y {
         return None;
     }
     for frac in [0.5, 0.37, 0.63, 0.21, 0.79, 0.11, 0.89] {

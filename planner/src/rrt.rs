@@ -1,11 +1,29 @@
 //! The homotopy-aware RRT that proposes a vehicle's candidate paths (design §4).
 //!
 //! [`plan_candidates`] grows two trees in (x, y), one from the start and one from the goal
-//! (RRT-Connect with direct links between the trees). Every node carries the homotopy word of
-//! its tree path ([`crate::homotopy`]); each time a new node can be linked straight to a node
-//! of the other tree, the class of the joined path is computed *before* any collision check,
-//! and a class already found is skipped. So every accepted link is a path in a new class, and
-//! the search goes on until it has `k` classes or its iteration budget is spent.
+//! (bidirectional RRT-Connect whose connect step is a straight link between the trees).
+//! Every node carries the homotopy word of its tree path ([`crate::homotopy`]). When a new
+//! node can be linked straight to a node of the other tree, the class of the joined path is
+//! computed *before* any collision check, and a class already found is skipped: classes
+//! found are blocked, so every accepted link is a path in a new class. The search goes on
+//! until it has `k` classes or its budget is spent.
+//!
+//! # Search
+//! - The straight line from start to goal is tried first.
+//! - Each root is seeded with straight moves along its heading, both ways (the way out of a
+//!   parking bay, where the vehicle cannot turn yet).
+//! - Samples are uniform over the map, redrawn a few times when the clearance grid says they
+//!   are cramped; with probability `goal_bias` a tree steers towards a node of the other.
+//! - A tree lives in the covering space: nodes reached by different routes (words) are kept
+//!   apart, and with probability `class_bias` a tree grows from the nearest node of a random
+//!   one of its words, so a region already reached one way can be reached the other way too.
+//!   A tree path whose word names a hole twice (winding round it) is not grown.
+//! - A new node tries links to the nearest node of the other tree for each distinct joined
+//!   class (the other node's word and the cuts the link crosses), nearest first, within
+//!   `connect_radius`.
+//! - Joined words that wind are never accepted. With no hole there is one class and with one
+//!   hole two (left and right), so the search stops there; otherwise it stops after
+//!   `stall_iterations` without a new candidate, or at `max_iterations`.
 //!
 //! # Collision model
 //! The footprint is a rectangle, symmetric under a half turn, so what collides depends on the
@@ -13,27 +31,40 @@
 //! along the edge's direction; at every node the turn in place between the incoming and the
 //! outgoing direction (the smaller of the two turns that align the footprint, at most 90°) is
 //! checked, and so are the turn from the start heading and the turn to the goal heading.
+//! Other vehicles (`blockers`) are obstacles kept `separation` away, and holes of the
+//! homotopy space like any obstacle.
 //!
 //! # From a tree path to a candidate
-//! 1. **Shortcuts**: straight shortcuts between two points of the polyline (vertices first,
-//!    then random points), kept only when they are collision-free (edge and both turns) and
-//!    keep the homotopy class.
-//! 2. **Headings**: each segment is driven facing its direction or its opposite, whichever is
+//! 1. **Loops**: where the joined path crosses itself, the loop is cut out (if the turn at
+//!    the crossing is safe); the class is then recomputed and must still be new.
+//! 2. **Shortcuts**: greedy string pulling over the path cut into `max_step` pieces (the
+//!    farthest point a straight, safe, class-keeping shortcut reaches, found by exponential
+//!    and binary search), then `smoothing_attempts` random shortcuts between points on the
+//!    path, then dropping vertices that lie in line. A shortcut is kept only when its edge
+//!    and the turns at both ends are safe and the class is unchanged. A result that crosses
+//!    itself is dropped.
+//! 3. **Headings**: each segment is driven facing its direction or its opposite, whichever is
 //!    closer to the previous heading (the start heading for the first). When that leaves the
-//!    vehicle more than 90° from the goal heading at the goal, the heading is flipped once at
-//!    the corner where that costs the least extra turning (or the big turn is made at the
-//!    goal), choosing only turns checked safe.
-//! 3. **Resampling**: each segment is cut into the fewest equal steps no longer than
+//!    vehicle more than 90° from the goal heading at the goal, the heading is flipped once,
+//!    where that turns the least and is checked safe: the long way round at a corner, the
+//!    long turn at the goal, or a half turn in place at a roomy point along the way.
+//! 4. **Resampling**: each segment is cut into the fewest equal steps no longer than
 //!    `max_step`. Waypoint 0 is the start pose exactly and the last waypoint the goal pose
 //!    exactly. A corner's first step moves and turns together (the motion model); where that
 //!    step is not safe, the vehicle turns in place first (an extra waypoint with the same x, y
 //!    and the new θ), and a goal turn that is not safe while moving is made in place at the
 //!    goal.
-//! 4. **Check**: the path must pass [`World::check_path`] under the exact motion model (with
+//! 5. **Check**: the path must pass [`World::check_path`] under the exact motion model (with
 //!    the blockers); a candidate that does not is dropped.
 //!
-//! Candidates are sorted by length (index 0 the shortest). The same inputs and seed give the
-//! same output, bit for bit.
+//! Candidates are sorted by length (index 0 the shortest, ties by class). The same inputs
+//! and seed give the same output, bit for bit: the only randomness is [`Rng`], and nothing
+//! depends on time or hashing.
+//!
+//! # Cost
+//! The map's clearance grid is built on the first query of a [`World`] (a few milliseconds
+//! for the parking lot) and shared by every later query and clone. After that, the parking
+//! lot's far spots take well under a millisecond for `k = 3` (see `benches/rrt.rs`).
 
 use crate::collision::{footprint_gap, segments_intersect, World};
 use crate::geom::{angle_diff_deg, heading_deg, normalize_deg, path_length, steps_needed};
@@ -57,10 +88,10 @@ pub struct PlanParams {
     /// Probability of steering a tree towards a node of the other tree instead of a uniform
     /// sample, in [0, 1].
     pub goal_bias: f64,
-    /// How many nodes of the other tree (the nearest of each of its words) a new node
+    /// How many nodes of the other tree (the nearest for each joined class) a new node
     /// considers linking to.
     pub connect_neighbours: usize,
-    /// Longest link between the trees, map units; `None` for 4 × the step length.
+    /// Longest link between the trees, map units; `None` for 2 × the step length.
     pub connect_radius: Option<f64>,
     /// Probability of growing a tree from the nearest node of a random one of its words
     /// (routes) instead of the nearest node overall, in [0, 1].
@@ -68,7 +99,9 @@ pub struct PlanParams {
     /// How many of those links may be collision-checked per new node (links whose class is
     /// already found cost no collision check).
     pub connect_checks: usize,
-    /// How many steps the other tree may grow greedily towards a new node (RRT-Connect).
+    /// How many steps the other tree may also grow greedily towards a new node that found
+    /// no link (the classic RRT-Connect extension; 0 by default, where direct links do
+    /// better).
     pub connect_steps: usize,
     /// Samples are redrawn (up to `sample_tries` times) when nearer than this to a map
     /// obstacle; `None` for half the width plus the margin plus half a `max_step`.
@@ -78,7 +111,7 @@ pub struct PlanParams {
     /// Once a candidate is found, stop after this many iterations without a new class
     /// (there may be no more classes worth having).
     pub stall_iterations: usize,
-    /// Random shortcut attempts per candidate after the vertex shortcuts.
+    /// Random shortcut attempts per candidate after the string pulling.
     pub smoothing_attempts: usize,
 }
 
@@ -95,7 +128,7 @@ impl Default for PlanParams {
             connect_radius: None,
             class_bias: 0.5,
             connect_checks: 2,
-            connect_steps: 4,
+            connect_steps: 0,
             stall_iterations: 800,
             sample_room: None,
             sample_tries: 8,
@@ -228,14 +261,13 @@ pub fn plan_candidates(
             margin,
         });
     }
-    let _t0 = std::time::Instant::now();
     let space = HomotopySpace::new(w);
-    drop(_t0);
-    // Without holes every path is in the one class.
-    let k = if params.single_path || space.hole_count() == 0 {
-        1
-    } else {
-        params.k
+    // Without holes every path is in the one class; round one hole there are two routes
+    // that do not wind round it (left and right), whatever the endpoints.
+    let k = match (params.single_path, space.hole_count()) {
+        (true, _) | (_, 0) => 1,
+        (false, 1) => params.k.min(2),
+        _ => params.k,
     };
     let mut planner = Planner::new(w, &space, start, goal, params, k);
     planner.run();
@@ -290,11 +322,23 @@ fn validate(
             return bad(format!("step_length must be positive, got {s}"));
         }
     }
-    if !(0.0..=1.0).contains(&params.goal_bias) {
-        return bad(format!(
-            "goal_bias must be in [0, 1], got {}",
-            params.goal_bias
-        ));
+    for (name, v) in [
+        ("goal_bias", params.goal_bias),
+        ("class_bias", params.class_bias),
+    ] {
+        if !(0.0..=1.0).contains(&v) {
+            return bad(format!("{name} must be in [0, 1], got {v}"));
+        }
+    }
+    if let Some(r) = params.connect_radius {
+        if !(r.is_finite() && r > 0.0) {
+            return bad(format!("connect_radius must be positive, got {r}"));
+        }
+    }
+    if let Some(r) = params.sample_room {
+        if !r.is_finite() {
+            return bad(format!("sample_room must be finite, got {r}"));
+        }
     }
     let m = world.map();
     if !(m.width.is_finite() && m.height.is_finite() && m.width > 0.0 && m.height > 0.0) {
@@ -323,19 +367,9 @@ struct Checker<'a> {
     world: &'a World,
 }
 
-pub static PROBE: [std::sync::atomic::AtomicUsize; 8] =
-    [const { std::sync::atomic::AtomicUsize::new(0) }; 8];
-pub static STATS: [std::sync::atomic::AtomicUsize; 8] =
-    [const { std::sync::atomic::AtomicUsize::new(0) }; 8];
-fn stat(i: usize) {
-    STATS[i].fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-}
-pub static PHASE: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
 impl Checker<'_> {
     /// The footprint driving straight from `a` to `b` facing `heading` (or its opposite).
     fn edge(&self, a: &Point, b: &Point, heading: f64) -> bool {
-        PROBE[PHASE.load(std::sync::atomic::Ordering::Relaxed) * 2]
-            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         self.world
             .step_is_safe(&pose(a, heading), &pose(b, heading))
     }
@@ -345,8 +379,6 @@ impl Checker<'_> {
         if angle_diff_deg(to, from).abs() < 1e-9 {
             return true;
         }
-        PROBE[PHASE.load(std::sync::atomic::Ordering::Relaxed) * 2 + 1]
-            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         self.world.step_is_safe(&pose(p, from), &pose(p, to))
     }
 
@@ -367,8 +399,6 @@ struct Node {
     /// The homotopy word of the tree path from the root to this node, as an index into
     /// [`Tree::words`].
     word: usize,
-    /// Length of the tree path from the root, map units.
-    cost: f64,
 }
 
 /// One of the two trees. Nodes reached by different routes (different words) are kept
@@ -377,33 +407,36 @@ struct Tree {
     nodes: Vec<Node>,
     /// The distinct words of the nodes, in order of first appearance.
     words: Vec<HomotopyClass>,
-    /// Node positions and words again, packed for the nearest-node scans.
+    /// Node positions, words and cut sides ([`HomotopySpace::side_mask`]) again, packed
+    /// for the nearest-node scans.
     xs: Vec<f64>,
     ys: Vec<f64>,
     ws: Vec<u32>,
+    sides: Vec<Option<u64>>,
 }
 
 impl Tree {
-    fn new(root: &Pose) -> Tree {
+    fn new(root: &Pose, space: &HomotopySpace) -> Tree {
         Tree {
             nodes: vec![Node {
                 p: root.point(),
                 parent: usize::MAX,
                 heading: root.theta,
                 word: 0,
-                cost: 0.0,
             }],
             words: vec![HomotopyClass::empty()],
             xs: vec![root.x],
             ys: vec![root.y],
             ws: vec![0],
+            sides: vec![space.side_mask(&root.point())],
         }
     }
 
-    fn push(&mut self, node: Node) -> usize {
+    fn push(&mut self, node: Node, space: &HomotopySpace) -> usize {
         self.xs.push(node.p.x);
         self.ys.push(node.p.y);
         self.ws.push(node.word as u32);
+        self.sides.push(space.side_mask(&node.p));
         self.nodes.push(node);
         self.nodes.len() - 1
     }
@@ -446,22 +479,50 @@ impl Tree {
         best
     }
 
-    /// The nearest node of every word within `radius` of `p`, nearest first, as
-    /// (squared distance, node).
-    fn nearest_per_word(&self, p: &Point, radius: f64, out: &mut Vec<(f64, usize)>) {
-        out.clear();
-        out.resize(self.words.len(), (f64::INFINITY, usize::MAX));
+    /// The nearest node within `radius` of `p` for every distinct pair of (the node's word,
+    /// the cuts a straight segment from it to `p` crosses): for linking, each pair is one
+    /// class of joined path; for growing, each is one sheet of the covering space `p` can
+    /// be reached in. Nearest first, as (squared distance, node).
+    fn nearest_per_join(
+        &self,
+        p: &Point,
+        radius: f64,
+        space: &HomotopySpace,
+        scratch: &mut Vec<Crossing>,
+        keys: &mut Vec<(u32, u64, f64, usize)>,
+        out: &mut Vec<(f64, usize)>,
+    ) {
+        keys.clear();
         let r2 = radius * radius;
+        let p_side = space.side_mask(p);
         for (i, ((x, y), w)) in self.xs.iter().zip(&self.ys).zip(&self.ws).enumerate() {
             let d = (x - p.x) * (x - p.x) + (y - p.y) * (y - p.y);
-            if d <= r2 {
-                let slot = &mut out[*w as usize];
-                if d < slot.0 {
-                    *slot = (d, i);
+            if d > r2 {
+                continue;
+            }
+            let link = if p_side.is_some() && self.sides[i] == p_side {
+                // Same side of every cut's line: the link crosses nothing.
+                0
+            } else {
+                scratch.clear();
+                space.segment_crossings(&Point::new(*x, *y), p, scratch);
+                match pack_word(scratch) {
+                    Some(k) => k,
+                    None => continue,
                 }
+            };
+            match keys.iter_mut().find(|k| k.0 == *w && k.1 == link) {
+                Some(k) => {
+                    if d < k.2 {
+                        k.2 = d;
+                        k.3 = i;
+                    }
+                }
+                None => keys.push((*w, link, d, i)),
             }
         }
-        out.retain(|x| x.1 != usize::MAX);
+        out.clear();
+        out.extend(keys.iter().map(|k| (k.2, k.3)));
         out.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     }
 
@@ -475,6 +536,22 @@ impl Tree {
         v.reverse();
         v
     }
+}
+
+/// A short word packed into a number (up to four letters); `None` for longer words.
+fn pack_word(w: &[Crossing]) -> Option<u64> {
+    if w.len() > 4 {
+        return None;
+    }
+    let mut key = 0u64;
+    for c in w {
+        let letter = u64::from(c.hole).checked_mul(2)? + u64::from(c.clockwise) + 1;
+        if letter >= 1 << 16 {
+            return None;
+        }
+        key = (key << 16) | letter;
+    }
+    Some(key)
 }
 
 /// True when a reduced word names some hole twice: the path winds round it (or spirals
@@ -514,6 +591,7 @@ struct Planner<'a> {
     hi: Point,
     scratch: Vec<Crossing>,
     near: Vec<(f64, usize)>,
+    keys: Vec<(u32, u64, f64, usize)>,
     /// How far from obstacles a preferred sample is.
     room: f64,
     iteration: usize,
@@ -556,14 +634,17 @@ impl<'a> Planner<'a> {
             k,
             step,
             rng: Rng::new(params.seed),
-            trees: [Tree::new(&start), Tree::new(&goal)],
+            trees: [Tree::new(&start, space), Tree::new(&goal, space)],
             found: Vec::new(),
             candidates: Vec::new(),
             lo,
             hi,
             scratch: Vec::new(),
             near: Vec::new(),
-            room: params.sample_room.unwrap_or(0.5 * v.footprint.width + v.safety_margin + 0.5 * v.max_step),
+            keys: Vec::new(),
+            room: params
+                .sample_room
+                .unwrap_or(0.5 * v.footprint.width + v.safety_margin + 0.5 * v.max_step),
             iteration: 0,
             last_progress: 0,
         }
@@ -590,14 +671,13 @@ impl<'a> Planner<'a> {
         self.seed_root(0);
         self.seed_root(1);
         let mut side = 0usize;
-        for _iteration in 0..self.params.max_iterations {
+        for iteration in 0..self.params.max_iterations {
             if self.candidates.len() >= self.k {
                 break;
             }
-            self.iteration = _iteration;
-            stat(7);
+            self.iteration = iteration;
             if !self.candidates.is_empty()
-                && _iteration - self.last_progress > self.params.stall_iterations
+                && iteration - self.last_progress > self.params.stall_iterations
             {
                 break;
             }
@@ -607,9 +687,7 @@ impl<'a> Planner<'a> {
             } else {
                 self.sample()
             };
-            PHASE.store(0, std::sync::atomic::Ordering::Relaxed);
             let e = self.extend(side, &target);
-            PHASE.store(1, std::sync::atomic::Ordering::Relaxed);
             if let Some(i) = e {
                 let linked = self.connect(side, i);
                 if !linked && self.candidates.len() < self.k {
@@ -632,70 +710,6 @@ impl<'a> Planner<'a> {
             }
             side = 1 - side;
         }
-        if let Some(f) = std::env::var_os("RRT_DUMP") {
-            let mut out = String::from("{\"trees\":[");
-            for (t, tree) in self.trees.iter().enumerate() {
-                if t > 0 {
-                    out.push(',');
-                }
-                out.push('[');
-                for (i, n) in tree.nodes.iter().enumerate() {
-                    if i > 0 {
-                        out.push(',');
-                    }
-                    let par = if n.parent < tree.nodes.len() {
-                        tree.nodes[n.parent].p
-                    } else {
-                        n.p
-                    };
-                    out.push_str(&format!(
-                        "[{},{},{},{},\"{}\"]",
-                        n.p.x, n.p.y, par.x, par.y, n.word
-                    ));
-                }
-                out.push(']');
-            }
-            out.push_str("],\"cuts\":[");
-            for (i, h) in self.space.holes().iter().enumerate() {
-                if i > 0 {
-                    out.push(',');
-                }
-                out.push_str(&format!(
-                    "[{},{},{},{}]",
-                    h.cut_start.x, h.cut_start.y, h.cut_end.x, h.cut_end.y
-                ));
-            }
-            out.push_str("],\"obstacles\":[");
-            for (i, o) in self.world.map().obstacles.iter().enumerate() {
-                if i > 0 {
-                    out.push(',');
-                }
-                out.push('[');
-                for (j, p) in o.polygon.iter().enumerate() {
-                    if j > 0 {
-                        out.push(',');
-                    }
-                    out.push_str(&format!("[{},{}]", p.x, p.y));
-                }
-                out.push(']');
-            }
-            out.push_str("],\"paths\":[");
-            for (i, c) in self.candidates.iter().enumerate() {
-                if i > 0 {
-                    out.push(',');
-                }
-                out.push('[');
-                for (j, p) in c.path.iter().enumerate() {
-                    if j > 0 {
-                        out.push(',');
-                    }
-                    out.push_str(&format!("[{},{}]", p.x, p.y));
-                }
-                out.push(']');
-            }
-            out.push_str("]}");
-            let _ = std::fs::write(f, out);
-        }
     }
 
     /// A uniform sample of the map, preferring (a few tries) points with room around them:
@@ -707,7 +721,11 @@ impl<'a> Planner<'a> {
                 self.rng.range(self.lo.x, self.hi.x.max(self.lo.x + 1e-9)),
                 self.rng.range(self.lo.y, self.hi.y.max(self.lo.y + 1e-9)),
             );
-            if self.world.static_distance_hint(&p).is_none_or(|d| d >= self.room) {
+            if self
+                .world
+                .static_distance_hint(&p)
+                .is_none_or(|d| d >= self.room)
+            {
                 break;
             }
         }
@@ -733,15 +751,50 @@ impl<'a> Planner<'a> {
 
     /// Grows tree `side` one step towards `target`; the new node's index. Usually from the
     /// nearest node; with probability `class_bias` from the nearest node of a random one of
-    /// the tree's words, so every route a tree has found keeps growing.
+    /// the routes (sheets of the covering space) by which the tree can reach the target, so
+    /// a region already reached one way is reached the other way too.
     fn extend(&mut self, side: usize, target: &Point) -> Option<usize> {
         let tree = &self.trees[side];
-        let word = if tree.words.len() > 1 && self.rng.unit() < self.params.class_bias {
-            Some(self.rng.index(tree.words.len()))
+        let u = self.rng.unit();
+        let ni = if u < 0.5 * self.params.class_bias && tree.words.len() > 1 {
+            // A random route of the tree, from its node nearest the target.
+            let w = self.rng.index(tree.words.len());
+            tree.nearest(target, Some(w))
+        } else if self.space.hole_count() > 0 && u < self.params.class_bias {
+            let mut near = std::mem::take(&mut self.near);
+            let mut keys = std::mem::take(&mut self.keys);
+            let mut scratch = std::mem::take(&mut self.scratch);
+            tree.nearest_per_join(
+                target,
+                f64::INFINITY,
+                self.space,
+                &mut scratch,
+                &mut keys,
+                &mut near,
+            );
+            // Only sheets a tree may grow into: the word there must not wind.
+            let words = &tree.words;
+            near.retain(|&(_, i)| {
+                let n = &tree.nodes[i];
+                scratch.clear();
+                self.space.segment_crossings(&n.p, target, &mut scratch);
+                if scratch.is_empty() {
+                    return true;
+                }
+                let mut w = words[n.word].word().to_vec();
+                for &c in scratch.iter() {
+                    push_reduced(&mut w, c);
+                }
+                !winds(&w)
+            });
+            let pick = near.get(self.rng.index(near.len())).map(|x| x.1);
+            self.near = near;
+            self.keys = keys;
+            self.scratch = scratch;
+            pick
         } else {
-            None
-        };
-        let ni = self.trees[side].nearest(target, word)?;
+            tree.nearest(target, None)
+        }?;
         self.extend_from(side, ni, target)
     }
 
@@ -760,19 +813,16 @@ impl<'a> Planner<'a> {
         };
         let dir = heading_deg(&n.p, &q)?;
         let heading = closest_parity(dir, n.heading);
-        stat(0);
         if !self.check.edge(&n.p, &q, heading) {
-            stat(1);
             return None;
         }
         if !self.check.turn(&n.p, n.heading, heading) {
-            stat(2);
             return None;
         }
         self.scratch.clear();
         self.space.segment_crossings(&n.p, &q, &mut self.scratch);
-        let cost = n.cost + (q - n.p).norm();
         let n_word = n.word;
+        let space = self.space;
         let tree = &mut self.trees[side];
         let word = if self.scratch.is_empty() {
             n_word
@@ -785,13 +835,15 @@ impl<'a> Planner<'a> {
             }
             tree.intern(w)
         };
-        Some(tree.push(Node {
-            p: q,
-            parent: ni,
-            heading,
-            word,
-            cost,
-        }))
+        Some(tree.push(
+            Node {
+                p: q,
+                parent: ni,
+                heading,
+                word,
+            },
+            space,
+        ))
     }
 
     /// Seeds tree `side` with straight moves from its root along the root's heading, both
@@ -801,7 +853,7 @@ impl<'a> Planner<'a> {
         let root = &self.trees[side].nodes[0];
         let (p, theta) = (root.p, root.heading);
         let max_step = self.world.vehicle().max_step;
-        let reach = self.step.max(2.0 * max_step);
+        let reach = (2.0 * self.step).max(2.0 * max_step);
         let count = (reach / max_step).ceil().max(1.0) as usize;
         for sign in [1.0, -1.0] {
             let (sn, cs) = theta.to_radians().sin_cos();
@@ -818,14 +870,25 @@ impl<'a> Planner<'a> {
     }
 
     /// Tries to link node `i` of tree `side` straight to a node of the other tree (the
-    /// nearest of each of its words, nearest first), in a class not found yet; true when a
+    /// nearest for each joined class, nearest first), in a class not found yet; true when a
     /// link made a new path.
     fn connect(&mut self, side: usize, i: usize) -> bool {
         let other = 1 - side;
         let mut near = std::mem::take(&mut self.near);
-        let radius = self.params.connect_radius.unwrap_or(4.0 * self.step);
+        let radius = self.params.connect_radius.unwrap_or(2.0 * self.step);
         let ap = self.trees[side].nodes[i].p;
-        self.trees[other].nearest_per_word(&ap, radius, &mut near);
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let mut keys = std::mem::take(&mut self.keys);
+        self.trees[other].nearest_per_join(
+            &ap,
+            radius,
+            self.space,
+            &mut scratch,
+            &mut keys,
+            &mut near,
+        );
+        self.scratch = scratch;
+        self.keys = keys;
         let mut checks = 0usize;
         let mut linked = false;
         let mut joined: Vec<Crossing> = Vec::new();
@@ -849,12 +912,9 @@ impl<'a> Planner<'a> {
             for &c in self.trees[1].words[g_node.word].word().iter().rev() {
                 push_reduced(&mut joined, c.inverse());
             }
-            stat(3);
             if winds(&joined) || self.found.iter().any(|f| f.word() == joined.as_slice()) {
-                stat(4);
                 continue;
             }
-            stat(5);
             checks += 1;
             let ok = match heading_deg(&a.p, &b.p) {
                 Some(dir) => {
@@ -867,24 +927,14 @@ impl<'a> Planner<'a> {
                 None => self.check.align(&a.p, a.heading, b.heading),
             };
             if !ok {
-                stat(6);
                 continue;
             }
-            let raw = s_node.cost + g_node.cost + (a.p - b.p).norm();
             let (si, gi) = if side == 0 { (i, j) } else { (j, i) };
             let mut points = self.trees[0].points_to(si);
             let mut back = self.trees[1].points_to(gi);
             back.reverse();
             points.extend(back);
             let class = HomotopyClass::from_word(&joined);
-            if std::env::var_os("RRT_DEBUG").is_some() {
-                eprintln!(
-                    "  found {class} at iteration {} raw {raw:.0} nodes {}+{}",
-                    self.iteration,
-                    self.trees[0].nodes.len(),
-                    self.trees[1].nodes.len()
-                );
-            }
             self.accept(points, class);
             linked = true;
             break;
@@ -895,9 +945,6 @@ impl<'a> Planner<'a> {
 
     /// A raw path of a new class: smooth it, make it a candidate if it passes.
     fn accept(&mut self, points: Vec<Point>, class: HomotopyClass) {
-        self.accept_inner(points, class)
-    }
-    fn accept_inner(&mut self, points: Vec<Point>, class: HomotopyClass) {
         self.found.push(class.clone());
         let points = dedup(points);
         // A path that crosses itself has a loop round some hole; cut it out, which gives a
@@ -915,18 +962,11 @@ impl<'a> Planner<'a> {
             }
             c
         };
-        PHASE.store(2, std::sync::atomic::Ordering::Relaxed);
-        let _t2 = std::time::Instant::now();
         let points = self.smooth(points);
-        drop(Timer(_t2, 2));
-        PHASE.store(3, std::sync::atomic::Ordering::Relaxed);
         if first_crossing(&points).is_some() {
             return;
         }
-        let _t3 = std::time::Instant::now();
-        let built = self.build_path(&points);
-        drop(Timer(_t3, 3));
-        let Some(path) = built else {
+        let Some(path) = self.build_path(&points) else {
             return;
         };
         let final_class = self.space.class_of(&path);
@@ -938,9 +978,6 @@ impl<'a> Planner<'a> {
             self.found.push(final_class.clone());
         }
         let length = path_length(&path);
-        if std::env::var_os("RRT_DEBUG").is_some() {
-            eprintln!("    smoothed {length:.0} {final_class}");
-        }
         self.last_progress = self.iteration;
         self.candidates.push(Candidate {
             index: 0,
@@ -1044,7 +1081,11 @@ impl<'a> Planner<'a> {
             }
             let n = steps_needed((w[1] - w[0]).norm(), piece);
             for s in 1..=n {
-                dense.push(if s == n { w[1] } else { lerp(&w[0], &w[1], s as f64 / n as f64) });
+                dense.push(if s == n {
+                    w[1]
+                } else {
+                    lerp(&w[0], &w[1], s as f64 / n as f64)
+                });
                 is_vertex.push(s == n);
             }
         }
@@ -1121,9 +1162,6 @@ impl<'a> Planner<'a> {
                     }
                 }
             }
-        }
-        if std::env::var_os("RRT_DEBUG").is_some() {
-            eprintln!("    pull: {} dense -> {} chosen, budget left {} of {}", n, chosen.len(), budget, 8 * n + 64);
         }
         chosen.into_iter().map(|i| dense[i]).collect()
     }
@@ -1242,10 +1280,7 @@ impl<'a> Planner<'a> {
             prev = x;
         }
         let goal_turn = angle_diff_deg(self.goal.theta, prev).abs();
-        let _tf = std::time::Instant::now();
-        let flipped_ok = goal_turn <= 90.0 + 1e-9 || self.flip_once(&mut segs, goal_turn);
-        drop(Timer(_tf, 1));
-        if !flipped_ok {
+        if goal_turn > 90.0 + 1e-9 && !self.flip_once(&mut segs, goal_turn) {
             return None;
         }
         let max_step = self.world.vehicle().max_step;
@@ -1271,22 +1306,8 @@ impl<'a> Planner<'a> {
                 }
             }
         }
-        let _tc = std::time::Instant::now();
-        let checked = self.world.check_path(&path);
-        drop(Timer(_tc, 0));
-        match checked {
-            Ok(()) => Some(path),
-            Err(e) => {
-                if std::env::var_os("RRT_DEBUG").is_some() {
-                    eprintln!(
-                        "    check_path failed {e:?} at {:?} -> {:?}",
-                        path[e.step.saturating_sub(1)],
-                        path.get(e.step)
-                    );
-                }
-                None
-            }
-        }
+        // Safe by construction; the exact check is the guarantee.
+        self.world.check_path(&path).is_ok().then_some(path)
     }
 
     /// The greedy headings leave the vehicle more than 90° off the goal heading: flip the
@@ -1377,9 +1398,6 @@ impl<'a> Planner<'a> {
                     }
                 }
             }
-        }
-        if std::env::var_os("RRT_DEBUG").is_some() {
-            eprintln!("    no flip: goal turn {goal_turn:.1} segs {segs:?}");
         }
         false
     }
@@ -1634,7 +1652,3 @@ mod tests {
         );
     }
 }
-
-pub static TIMES: [std::sync::atomic::AtomicU64; 4] = [const { std::sync::atomic::AtomicU64::new(0) }; 4];
-struct Timer(std::time::Instant, usize);
-impl Drop for Timer { fn drop(&mut self) { TIMES[self.1].fetch_add(self.0.elapsed().as_nanos() as u64, std::sync::atomic::Ordering::Relaxed); } }

@@ -1,9 +1,12 @@
-//! Test fixture shared by the `rrt_*` tests and the RRT bench (included with `#[path]`): an
-//! inline parking lot like the shipped one, built as a [`Map`] directly.
+//! Test fixture shared by the `rrt_*` tests and the RRT bench (included with `#[path]`):
+//! the shipped parking lot (`fleet_configs/maps/parking_lot.toml`), and an inline parking
+//! lot of a different layout built as a [`Map`] directly (also the fallback when the file
+//! cannot be loaded).
 //!
-//! 4000 × 3000 (centimetres), fenced; a row of spots along the north fence; two blocks in the
-//! middle (a curb island with a row of spots on each side); aisles 650 wide between and
-//! around everything. Parked cars fill some spots; the free ones are the places.
+//! The inline lot: 4000 × 3000 (centimetres), fenced with a gap on the east side; a row of
+//! spots along the north fence; two blocks in the middle (a curb island with a row of spots
+//! on each side); aisles about 650 wide between and around everything. Parked cars fill
+//! some spots; the free ones are the places `1`-`9`, `A`-`C`.
 #![allow(dead_code)]
 
 use cape_planner::geom::{Point, Pose};
@@ -44,8 +47,23 @@ fn place(name: &str, kind: PlaceKind, x: f64, y: f64, theta: f64) -> Place {
     }
 }
 
-/// The inline parking lot.
+/// The shipped parking lot, or the inline one when the file cannot be loaded.
 pub fn parking_lot() -> Map {
+    let file = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../fleet_configs/maps/parking_lot.toml"
+    );
+    match Map::load(file) {
+        Ok(map) => map,
+        Err(e) => {
+            eprintln!("{e}; using the inline parking lot");
+            inline_parking_lot()
+        }
+    }
+}
+
+/// The inline parking lot.
+pub fn inline_parking_lot() -> Map {
     let mut obstacles = vec![
         obstacle(
             "fence_north",
