@@ -867,6 +867,11 @@ impl ClearanceGrid {
             return None;
         }
         cell = cell.max((w * h / Self::MAX_CELLS).sqrt());
+        // Long thin maps: coarser still, until the cell count is bounded.
+        let count = |c: f64| (w / c).ceil().max(1.0) * (h / c).ceil().max(1.0);
+        while count(cell) > Self::MAX_CELLS {
+            cell *= 2.0;
+        }
         let nx = (w / cell).ceil().max(1.0) as usize;
         let ny = (h / cell).ceil().max(1.0) as usize;
         let half_diag = cell * std::f64::consts::FRAC_1_SQRT_2;
@@ -1497,6 +1502,38 @@ mod tests {
         assert_eq!(w.grid_verdict(&d, &d, 30.0), Some(false));
         assert!(!w.step_is_safe(&d, &d));
         assert!(w.step_is_safe(&c, &c));
+    }
+
+    #[test]
+    fn degenerate_worlds_do_not_panic() {
+        let a = Pose::new(100.0, 100.0, 0.0);
+        let b = Pose::new(400.0, 100.0, 45.0);
+        for (w, h) in [
+            (1e300, 1e300),
+            (f64::NAN, 100.0),
+            (0.0, 0.0),
+            (-5.0, 10.0),
+            (f64::INFINITY, 1.0),
+            (1.0, 1e12),
+        ] {
+            let map = Map {
+                name: "odd".into(),
+                width: w,
+                height: h,
+                units_per_meter: 1.0,
+                obstacles: vec![Obstacle {
+                    name: "o".into(),
+                    kind: ObstacleKind::Pillar,
+                    polygon: rect(200.0, 200.0, 50.0, 50.0),
+                }],
+                places: vec![],
+            };
+            let world = World::new(&map, VehicleParams::default());
+            let _ = world.step_is_safe(&a, &b);
+            let _ = world.check_path(&[a, b, a]);
+            let _ = world.with_vehicles(&[b]).step_is_safe(&a, &a);
+            let _ = world.static_distance_hint(&Point::new(10.0, 10.0));
+        }
     }
 
     #[test]
