@@ -9,20 +9,31 @@ use cape_planner::fleet::Fleet;
 use cape_planner::geom::{Footprint, Pose};
 use cape_protocol::{decode, keys, AgentId, FleetId, Key, KeyKind, SessionMsg};
 use std::collections::BTreeMap;
-use std::future::Future;
+use std::future::IntoFuture;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use zenoh::Session;
 
 /// The bound on any single await in a test.
 pub const TIMEOUT: Duration = Duration::from_secs(60);
 
 /// Awaits `f` within [`TIMEOUT`], panicking with `what` if it takes longer.
-pub async fn within<T>(what: &str, f: impl Future<Output = T>) -> T {
-    match tokio::time::timeout(TIMEOUT, f).await {
+pub async fn within<T>(what: &str, f: impl IntoFuture<Output = T>) -> T {
+    match tokio::time::timeout(TIMEOUT, f.into_future()).await {
         Ok(v) => v,
         Err(_) => panic!("timed out after {TIMEOUT:?}: {what}"),
+    }
+}
+
+/// Logs to the test's output, filtered by `RUST_LOG` (nothing when unset). Safe to call
+/// from every test.
+pub fn init_logging() {
+    if let Ok(filter) = tracing_subscriber::EnvFilter::try_from_default_env() {
+        let _ = tracing_subscriber::fmt()
+            .with_env_filter(filter)
+            .with_test_writer()
+            .try_init();
     }
 }
 
@@ -61,8 +72,23 @@ pub struct Seen {
     pub min_gap: Option<(f64, String, String)>,
     /// Every session message, in arrival order.
     pub sessions: Vec<SessionMsg>,
+    /// When each session message arrived.
+    pub session_times: Vec<Instant>,
     /// Every decision, in arrival order.
     pub decisions: Vec<cape_protocol::Decision>,
+    /// When each decision arrived.
+    pub decision_times: Vec<Instant>,
+}
+
+impl Seen {
+    /// When the first session message matching `pred` arrived.
+    pub fn received_at(&self, pred: impl Fn(&SessionMsg) -> bool) -> Option<Instant> {
+        self.sessions
+            .iter()
+            .zip(&self.session_times)
+            .find(|(m, _)| pred(m))
+            .map(|(_, t)| *t)
+    }
 }
 
 /// Records a fleet's poses, session traffic and decisions.
@@ -84,10 +110,15 @@ impl Observer {
                 session
                     .declare_subscriber(KeyKind::AgentPose.subscription(&fleet))
                     .callback(move |sample| {
-                        let Some(Key::AgentPose(id)) = cape_protocol::parse_key(&f, sample.key_expr().as_str()) else {
+                        let Some(Key::AgentPose(id)) =
+                            cape_protocol::parse_key(&f, sample.key_expr().as_str())
+                        else {
                             return;
                         };
-                        let Ok(p) = decode::<cape_protocol::Pose>(&sample.payload().to_bytes(), Some(id.as_str())) else {
+                        let Ok(p) = decode::<cape_protocol::Pose>(
+                            &sample.payload().to_bytes(),
+                            Some(id.as_str()),
+                        ) else {
                             return;
                         };
                         let pose = Pose::new(p.x, p.y, p.theta);
@@ -115,11 +146,17 @@ impl Observer {
                 session
                     .declare_subscriber(KeyKind::Session.subscription(&fleet))
                     .callback(move |sample| {
-                        let Some(Key::Session(sid)) = cape_protocol::parse_key(&f, sample.key_expr().as_str()) else {
+                        let Some(Key::Session(sid)) =
+                            cape_protocol::parse_key(&f, sample.key_expr().as_str())
+                        else {
                             return;
                         };
-                        if let Ok(m) = decode::<SessionMsg>(&sample.payload().to_bytes(), Some(sid.as_str())) {
-                            s.lock().expect("observer lock").sessions.push(m);
+                        if let Ok(m) =
+                            decode::<SessionMsg>(&sample.payload().to_bytes(), Some(sid.as_str()))
+                        {
+                            let mut seen = s.lock().expect("observer lock");
+                            seen.sessions.push(m);
+                            seen.session_times.push(Instant::now());
                         }
                     }),
             )
@@ -133,11 +170,18 @@ impl Observer {
                 session
                     .declare_subscriber(KeyKind::AgentLog.subscription(&f))
                     .callback(move |sample| {
-                        let Some(Key::AgentLog(id)) = cape_protocol::parse_key(&f, sample.key_expr().as_str()) else {
+                        let Some(Key::AgentLog(id)) =
+                            cape_protocol::parse_key(&f, sample.key_expr().as_str())
+                        else {
                             return;
                         };
-                        if let Ok(d) = decode::<cape_protocol::Decision>(&sample.payload().to_bytes(), Some(id.as_str())) {
-                            s.lock().expect("observer lock").decisions.push(d);
+                        if let Ok(d) = decode::<cape_protocol::Decision>(
+                            &sample.payload().to_bytes(),
+                            Some(id.as_str()),
+                        ) {
+                            let mut seen = s.lock().expect("observer lock");
+                            seen.decisions.push(d);
+                            seen.decision_times.push(Instant::now());
                         }
                     }),
             )
@@ -165,12 +209,16 @@ pub struct InProcessFleet {
     /// The hub's endpoints.
     pub endpoints: Vec<String>,
     stop: tokio::sync::watch::Sender<bool>,
-    agents: Vec<(String, tokio::task::JoinHandle<Result<AgentReport, cape_agent::AgentError>>)>,
+    agents: Vec<(
+        String,
+        tokio::task::JoinHandle<Result<AgentReport, cape_agent::AgentError>>,
+    )>,
 }
 
 impl InProcessFleet {
     /// Starts every agent of `fleet` listed in `ids` (all when empty).
     pub async fn start(fleet: Fleet, ids: &[&str], method: Method) -> InProcessFleet {
+        init_logging();
         let fleet = Arc::new(fleet);
         let (hub, endpoints) = open_hub().await;
         let observer = Observer::new(&hub, &fleet.name, fleet.vehicle.footprint).await;
@@ -234,9 +282,9 @@ impl InProcessFleet {
         let deadline = tokio::time::Instant::now() + limit;
         loop {
             let done = self.observer.with(|s| {
-                goals.iter().all(|(id, g)| {
-                    s.latest.get(id).is_some_and(|p| p.distance(g) < 1.0)
-                })
+                goals
+                    .iter()
+                    .all(|(id, g)| s.latest.get(id).is_some_and(|p| p.distance(g) < 1.0))
             });
             if done {
                 return;
