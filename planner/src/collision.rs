@@ -481,6 +481,13 @@ impl World {
         acc
     }
 
+    /// Builds the coarse clearance grid now rather than on the first check (about a
+    /// millisecond for the parking lot, in release); every clone shares it. Optional: a process that
+    /// wants its first plan to be as fast as the rest calls it at start.
+    pub fn prepare(&self) {
+        let _ = self.grid();
+    }
+
     /// A cheap lower bound on the distance from the point `p` to the nearest map obstacle
     /// or the boundary (from the coarse grid; other vehicles are not counted). `None` when
     /// the grid has nothing to say (outside the map, or no grid).

@@ -62,9 +62,11 @@
 //! depends on time or hashing.
 //!
 //! # Cost
-//! The map's clearance grid is built on the first query of a [`World`] (a few milliseconds
-//! for the parking lot) and shared by every later query and clone. After that, the parking
-//! lot's far spots take well under a millisecond for `k = 3` (see `benches/rrt.rs`).
+//! The map's clearance grid is built on the first query of a [`World`] (about a millisecond
+//! for the parking lot; [`World::prepare`] builds it up front) and shared by every later
+//! query and clone. The homotopy space is rebuilt per query (tens of microseconds), since
+//! it depends on the blockers. After that, `k = 3` between the parking lot's far spots
+//! takes about 0.6 ms (median over seeds; see `benches/rrt.rs`).
 
 use crate::collision::{footprint_gap, segments_intersect, World};
 use crate::geom::{angle_diff_deg, heading_deg, normalize_deg, path_length, steps_needed};
