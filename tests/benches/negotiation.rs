@@ -9,6 +9,9 @@
 //! observer on the hub: from the arrival of the `SessionOpen` to the arrival of the third
 //! `Decision` of that session. Set-up and tear-down are not timed.
 
+// criterion_group! and criterion_main! generate undocumented items.
+#![allow(missing_docs)]
+
 use cape_agent::Method;
 use cape_planner::fleet::Fleet;
 use cape_protocol::SessionMsg;
