@@ -207,8 +207,13 @@ pub async fn run_agent(
     let world = Arc::new(World::new(&fleet.map, fleet.vehicle));
     {
         let (w, l) = (world.clone(), languages.clone());
-        // Per-map preparation off the async threads; a failure here only costs time later.
-        let _ = tokio::task::spawn_blocking(move || l.prepare(&w)).await;
+        // Per-map preparation off the async threads (the clearance grid, the cost-to-go
+        // fields), so the first plan does not pay for it.
+        let _ = tokio::task::spawn_blocking(move || {
+            w.prepare();
+            l.prepare(&w);
+        })
+        .await;
     }
     let goal_place = spec.goal_place(&fleet.map);
     let my_goal = Goal {

@@ -25,14 +25,23 @@ fn golden(name: &str, actual: &str) {
     let expected = std::fs::read_to_string(&path).expect("golden file (UPDATE_GOLDEN=1 makes it)");
     let want: serde_json::Value = serde_json::from_str(&expected).expect("golden is JSON");
     let got: serde_json::Value = serde_json::from_str(actual).expect("output is JSON");
-    assert_eq!(got, want, "{} differs from the output:\n{actual}", path.display());
+    assert_eq!(
+        got,
+        want,
+        "{} differs from the output:\n{actual}",
+        path.display()
+    );
 }
 
 #[test]
 fn plan_json_matches_golden() {
     let scene = dir().join("given.json");
     let out = cape_plan(&["plan", scene.to_str().unwrap(), "--json"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8(out.stdout).unwrap();
     golden("plan.json", &text);
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
@@ -44,8 +53,17 @@ fn plan_json_matches_golden() {
 fn edit_json_matches_golden() {
     let scene = dir().join("given.json");
     let program = dir().join("wait.dsl");
-    let out = cape_plan(&["edit", scene.to_str().unwrap(), program.to_str().unwrap(), "--json"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = cape_plan(&[
+        "edit",
+        scene.to_str().unwrap(),
+        program.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8(out.stdout).unwrap();
     golden("edit.json", &text);
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
@@ -91,8 +109,14 @@ fn bad_scene_exits_2_naming_file_and_line() {
     let out = cape_plan(&["plan", tmp.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains(tmp.file_name().unwrap().to_str().unwrap()), "{err}");
-    assert!(err.contains(":5") || err.contains("line 5"), "names the line: {err}");
+    assert!(
+        err.contains(tmp.file_name().unwrap().to_str().unwrap()),
+        "{err}"
+    );
+    assert!(
+        err.contains(":5") || err.contains("line 5"),
+        "names the line: {err}"
+    );
     assert!(err.contains("colour"), "names the key: {err}");
     let _ = std::fs::remove_file(&tmp);
 }
