@@ -111,9 +111,14 @@ fn main() -> ExitCode {
     }
 }
 
+/// The log filter when `RUST_LOG` is unset. The laptop config's first agent finds itself at
+/// the rendezvous port, which Zenoh reports as a failed connection: expected, so muted.
+const DEFAULT_LOG: &str = "warn,cape_agent=info,zenoh_transport::unicast::establishment=off,\
+                           zenoh::net::runtime::orchestrator=error";
+
 fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,cape_agent=info"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(DEFAULT_LOG));
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
