@@ -1,0 +1,219 @@
+//! `cape-sim`: the simulated parking lot and its launcher (design §9, §11).
+//!
+//! ```text
+//! cape-sim run <fleet.toml> [--out DIR] [--seed N] [--realtime] [--zenoh <cfg.json5>]
+//!              [--in-process] [--method M] [--deadline-ms MS] [--start-timeout-s S]
+//!              [--agent-bin PATH] [--no-spawn] [--scripted]
+//! cape-sim check <fleet.toml>
+//! ```
+//!
+//! Exit codes: 0 the episode ran (its success is in `metrics.json` and the summary), 1 a
+//! runtime failure, 2 bad input (the message names the file, line and key), 130 interrupted.
+
+use anyhow::Context as _;
+use cape_sim::bridge::{ClockMode, ClockOptions};
+use cape_sim::launch::{find_agent_binary, prepare_fleet, AgentLaunch, RunOptions};
+use cape_sim::status::{summary_table, StatusLine};
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+#[derive(Parser)]
+#[command(name = "cape-sim", version, about = "CaPE fleet: the simulated parking lot, its Zenoh bridge and the agent launcher")]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run one episode: start one agent per vehicle, play the world, write the run folder.
+    Run(RunArgs),
+    /// Check a fleet file as `run` would, without starting anything.
+    Check {
+        /// The fleet file.
+        fleet: PathBuf,
+    },
+}
+
+#[derive(clap::Args)]
+struct RunArgs {
+    /// The fleet file (fleet_configs/*.toml).
+    fleet: PathBuf,
+    /// The run folder (default runs/<fleet>-seed<N> with --seed, else runs/<fleet>-<UTC time>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Seed of the episode (overrides the fleet's world.seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Tick at the fleet's step_hz regardless of agents instead of lockstep.
+    #[arg(long)]
+    realtime: bool,
+    /// Zenoh JSON5 config for the simulator and every agent it starts.
+    #[arg(long)]
+    zenoh: Option<PathBuf>,
+    /// Run the agents as tasks in this process (each with its own Zenoh session).
+    #[arg(long)]
+    in_process: bool,
+    /// The agents' method: cape, planner-only, cape-single-path, cape-no-verify.
+    #[arg(long)]
+    method: Option<String>,
+    /// Lockstep: longest wait for an agent's command, ms (then its vehicle holds).
+    #[arg(long, default_value_t = 5000)]
+    deadline_ms: u64,
+    /// Lockstep: stop waiting for an agent after this many missed deadlines in a row.
+    #[arg(long, default_value_t = 3)]
+    silent_after: u32,
+    /// How long to wait for every agent's liveliness token, seconds.
+    #[arg(long, default_value_t = 30.0)]
+    start_timeout_s: f64,
+    /// The agent binary (default: cape-agent next to cape-sim).
+    #[arg(long)]
+    agent_bin: Option<PathBuf>,
+    /// Start no agents: wait for the fleet's agents to join from elsewhere.
+    #[arg(long, conflicts_with_all = ["in_process", "agent_bin"])]
+    no_spawn: bool,
+    /// Use scripted stand-in agents that drive straight to their goals and never negotiate
+    /// (simulator tests and benchmarks; not CaPE).
+    #[arg(long)]
+    scripted: bool,
+}
+
+fn main() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let code = match cli.command {
+        Cmd::Check { fleet } => match prepare_fleet(&fleet, None) {
+            Ok(p) => {
+                for w in &p.warnings {
+                    eprintln!("warning: {w}");
+                }
+                println!(
+                    "{}: fleet {:?}, {} agents: ok",
+                    fleet.display(),
+                    p.fleet.name,
+                    p.fleet.agents.len()
+                );
+                0
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                e.exit_code()
+            }
+        },
+        Cmd::Run(args) => match run(args) {
+            Ok(code) => code,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                1
+            }
+        },
+    };
+    std::process::exit(code);
+}
+
+fn run(args: RunArgs) -> anyhow::Result<i32> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")?;
+    rt.block_on(async move {
+        let agents = if args.no_spawn {
+            AgentLaunch::External
+        } else if args.in_process {
+            if args.scripted {
+                AgentLaunch::InProcess(Arc::new(cape_sim::scripted::ScriptedRunner::default()))
+            } else {
+                match cape_sim::agent::real_agent_runner(args.method.as_deref()) {
+                    Ok(r) => AgentLaunch::InProcess(r),
+                    Err(e) => {
+                        eprintln!("error: {e}");
+                        return Ok(2);
+                    }
+                }
+            }
+        } else {
+            let name = if args.scripted { "cape-scripted-agent" } else { "cape-agent" };
+            let program = match args.agent_bin.clone().or_else(|| find_agent_binary(name)) {
+                Some(p) => p,
+                None => {
+                    eprintln!(
+                        "error: cannot find {name} next to {}; build it (cargo build -p {}) or pass --agent-bin",
+                        std::env::current_exe().map(|p| p.display().to_string()).unwrap_or_default(),
+                        if args.scripted { "cape-sim" } else { "cape-agent" }
+                    );
+                    return Ok(1);
+                }
+            };
+            AgentLaunch::Processes { program }
+        };
+        let mut opts = RunOptions::new(&args.fleet);
+        opts.out = args.out.clone();
+        opts.seed = args.seed;
+        opts.zenoh = args.zenoh.clone();
+        opts.method = args.method.clone();
+        opts.agents = agents;
+        opts.start_timeout = Duration::from_secs_f64(args.start_timeout_s.clamp(0.1, 3600.0));
+        opts.clock = ClockOptions {
+            deadline: Duration::from_millis(args.deadline_ms.clamp(1, 3_600_000)),
+            silent_after: args.silent_after.max(1),
+            ..ClockOptions::default()
+        };
+        if args.realtime {
+            // The step rate is the fleet's; a bad fleet is reported by run() below.
+            let hz = cape_planner::fleet::Fleet::load(&args.fleet)
+                .map(|f| f.world.step_hz)
+                .unwrap_or(5.0);
+            opts.clock.mode = ClockMode::Realtime { step_hz: hz };
+        }
+        let mut status = StatusLine::for_stderr();
+        let result = cape_sim::launch::run(&opts, |p| status.update(p), shutdown_signal()).await;
+        status.clear();
+        match result {
+            Ok(out) => {
+                for w in &out.warnings {
+                    eprintln!("warning: {w}");
+                }
+                for (file, why) in &out.skipped {
+                    eprintln!("note: {file} skipped: {why}");
+                }
+                print!("{}", summary_table(&out.metrics, &out.folder));
+                Ok(if out.metrics.end == cape_sim::world::EndReason::Aborted { 130 } else { 0 })
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                Ok(e.exit_code())
+            }
+        }
+    })
+}
+
+/// Resolves on Ctrl-C or SIGTERM.
+async fn shutdown_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{signal, SignalKind};
+        let term = signal(SignalKind::terminate());
+        match term {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = term.recv() => {}
+                }
+            }
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}

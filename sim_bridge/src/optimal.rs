@@ -1,0 +1,121 @@
+//! Each vehicle's `optimal_steps` (design §10): its steps when alone on the map.
+//!
+//! The figure should be the step count of the shortest candidate of the homotopy-aware RRT
+//! (`cape_planner::rrt::plan_candidates`) with no other vehicle on the map. Until that planner
+//! is on `main`, [`optimal_steps_alone`] uses [`grid_estimate`]: the length of the shortest
+//! grid route of the planner's cost map (`cape_planner::costmap`), divided into `max_step`
+//! segments, plus one step for every 90° the heading must turn in place at the ends. Both are
+//! deterministic for a given seed.
+
+use cape_planner::costmap::{Cell, CostMap, OccupancyGrid};
+use cape_planner::fleet::Fleet;
+use cape_planner::geom::{angle_diff_deg, heading_deg, steps_needed, Point, Pose};
+use std::collections::BTreeMap;
+
+/// Each vehicle's steps when alone on the map, by id; `None` when no path was found.
+pub fn optimal_steps_alone(fleet: &Fleet, seed: u64) -> BTreeMap<String, Option<u64>> {
+    let _ = seed;
+    let costs = CostMap::new(&fleet.map, &fleet.vehicle);
+    fleet
+        .agents
+        .iter()
+        .map(|a| {
+            (
+                a.id.clone(),
+                grid_estimate(&costs, a.start_pose, a.goal_pose, fleet.vehicle.max_step),
+            )
+        })
+        .collect()
+}
+
+/// Steps along the cost map's shortest grid route from `start` to `goal`, `max_step` long
+/// each, with the turns in place the ends need (see the module docs). `None` when the goal
+/// cannot be reached on the grid.
+pub fn grid_estimate(costs: &CostMap, start: Pose, goal: Pose, max_step: f64) -> Option<u64> {
+    let field = costs.field_to(goal.point(), 0.0);
+    let grid: &OccupancyGrid = costs.grid();
+    let route: Vec<Point> = shortcut(grid, &field.route(grid, &start.point())?);
+    let length: f64 = route.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+    let mut steps = steps_needed(length, max_step) as u64;
+    // Heading changes at the ends, where the vehicle may have to turn before it can drive.
+    let first = route
+        .windows(2)
+        .find_map(|w| heading_deg(&w[0], &w[1]))
+        .unwrap_or(start.theta);
+    let last = route
+        .windows(2)
+        .rev()
+        .find_map(|w| heading_deg(&w[0], &w[1]))
+        .unwrap_or(goal.theta);
+    let turn = |a: f64, b: f64| {
+        // The footprint is symmetric under a half turn: driving backwards needs no turn.
+        let d = angle_diff_deg(a, b).abs();
+        d.min(180.0 - d)
+    };
+    steps += (turn(first, start.theta) / 90.0).floor() as u64;
+    steps += (turn(goal.theta, last) / 90.0).floor() as u64;
+    Some(steps.max(1))
+}
+
+/// Greedy line-of-sight shortcuts of a grid route: from each kept point, jump to the
+/// furthest later point reachable in a straight line through cells that are not lethal (the
+/// grid metric is up to about 3 % longer than the straight one).
+fn shortcut(grid: &OccupancyGrid, route: &[Point]) -> Vec<Point> {
+    let clear = |a: &Point, b: &Point| {
+        let d = (b - a).norm();
+        let n = (d / (0.5 * grid.cell_size()).max(1.0)).ceil().max(1.0) as usize;
+        (0..=n).all(|k| {
+            let p = a + (b - a) * (k as f64 / n as f64);
+            grid.cell_of(&p)
+                .and_then(|(i, j)| grid.get(i, j))
+                .is_some_and(|c| c != Cell::Lethal)
+        })
+    };
+    let mut out = Vec::with_capacity(route.len());
+    let mut i = 0;
+    while let Some(p) = route.get(i) {
+        out.push(*p);
+        if i + 1 >= route.len() {
+            break;
+        }
+        let mut j = route.len() - 1;
+        while j > i + 1 && !clear(p, &route[j]) {
+            j -= 1;
+        }
+        i = j;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    #[test]
+    fn a_clear_straight_line_is_its_own_length() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures");
+        let f = Fleet::load(Path::new(dir).join("open_2car.toml")).unwrap();
+        // 2400 straight, 150 per step.
+        assert_eq!(optimal_steps_alone(&f, 0)["car_1"], Some(16));
+    }
+
+    #[test]
+    fn every_vehicle_of_the_shipped_fleets_has_an_estimate() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../fleet_configs");
+        for name in [
+            "parking_lot_2car.toml",
+            "parking_lot_3car.toml",
+            "parking_lot_6car.toml",
+        ] {
+            let f = Fleet::load(Path::new(dir).join(name)).unwrap();
+            let o = optimal_steps_alone(&f, 0);
+            for a in &f.agents {
+                let s = o[&a.id].unwrap_or_else(|| panic!("{name}: {} has no path", a.id));
+                let straight = a.start_pose.distance(&a.goal_pose) / f.vehicle.max_step;
+                assert!(s as f64 >= straight.ceil(), "{name} {}: {s}", a.id);
+                assert!((s as f64) < 4.0 * straight + 10.0, "{name} {}: {s}", a.id);
+            }
+        }
+    }
+}
