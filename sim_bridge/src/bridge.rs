@@ -150,7 +150,7 @@ fn zerr(e: impl std::fmt::Display) -> BridgeError {
 enum Event {
     Command(Command, Instant),
     Pose(Pose),
-    Decision(Decision),
+    Decision(Box<Decision>),
     Alive(AgentId),
     Lost(AgentId),
 }
@@ -183,7 +183,7 @@ impl Drops {
         }
     }
 
-    fn into_counts(&self, into: &mut MessageCounts) {
+    fn write_counts(&self, into: &mut MessageCounts) {
         let r = |c: &AtomicU64| c.load(Ordering::Relaxed);
         into.oversized = r(&self.oversized);
         into.malformed = r(&self.malformed);
@@ -294,7 +294,7 @@ impl Bridge {
                         return;
                     }
                     match decode::<Decision>(&sample.payload().to_bytes(), Some(id.as_str())) {
-                        Ok(x) => send(&t, &d, Event::Decision(x)),
+                        Ok(x) => send(&t, &d, Event::Decision(Box::new(x))),
                         Err(e) => d.count(key, &e),
                     }
                 })
@@ -436,7 +436,7 @@ impl Bridge {
                 if let Some(s) = &d.session {
                     self.negotiations.insert(s.to_string());
                 }
-                self.decisions.push(d);
+                self.decisions.push(*d);
             }
             Event::Command(..) => {}
         }
@@ -521,7 +521,11 @@ impl Bridge {
             self.publish_states(world).await;
             self.publish_tick(k, period).await;
             let tick_at = Instant::now();
-            tracing::trace!(step = k, publish_ms = (tick_at - publish_at).as_secs_f64() * 1000.0, "tick out");
+            tracing::trace!(
+                step = k,
+                publish_ms = (tick_at - publish_at).as_secs_f64() * 1000.0,
+                "tick out"
+            );
             let window_end = tokio::time::Instant::now() + period;
             next_tick = window_end;
             let mut reannounce_at = tokio::time::Instant::now() + clock.reannounce;
@@ -570,7 +574,11 @@ impl Bridge {
             if aborted {
                 break;
             }
-            tracing::trace!(step = k, wait_ms = tick_at.elapsed().as_secs_f64() * 1000.0, "commands in");
+            tracing::trace!(
+                step = k,
+                wait_ms = tick_at.elapsed().as_secs_f64() * 1000.0,
+                "commands in"
+            );
             // Silence: deadlines missed in a row (lockstep only: in real time nobody is
             // waited for).
             missed_prev.clear();
@@ -592,11 +600,6 @@ impl Bridge {
                     }
                 }
             }
-            for id in &silent {
-                if world.set_unresponsive(id.as_str(), true) {
-                    tracing::warn!(vehicle = %id, "agent silent: no longer waited for");
-                }
-            }
             rec.trace.push(self.trace_line(
                 world,
                 &last_holds,
@@ -606,6 +609,13 @@ impl Bridge {
             let actions: BTreeMap<AgentId, Action> =
                 actions.into_iter().map(|(id, (_, a))| (id, a)).collect();
             let report = world.apply(&actions);
+            // A vehicle that just missed its last allowed deadline held for that (a miss);
+            // from the next step on it is unresponsive.
+            for id in &silent {
+                if world.set_unresponsive(id.as_str(), true) {
+                    tracing::warn!(vehicle = %id, "agent silent: no longer waited for");
+                }
+            }
             last_holds = report.holds;
             last_collisions = report.collisions;
             for c in &last_collisions {
@@ -636,7 +646,7 @@ impl Bridge {
         rec.wall_ms = started.elapsed().as_secs_f64() * 1000.0;
         rec.decisions = std::mem::take(&mut self.decisions);
         rec.lost = self.ever_lost.iter().map(|a| a.to_string()).collect();
-        self.drops.into_counts(&mut rec.messages);
+        self.drops.write_counts(&mut rec.messages);
         rec
     }
 

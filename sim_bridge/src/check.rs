@@ -53,7 +53,11 @@ pub fn check_fleet(
 ) -> Result<Vec<FleetWarning>, FleetCheckError> {
     let spans = AgentSpans::parse(text);
     let at = |index: usize, key: &str| -> Location {
-        let id = fleet.agents.get(index).map(|a| a.id.as_str()).unwrap_or("?");
+        let id = fleet
+            .agents
+            .get(index)
+            .map(|a| a.id.as_str())
+            .unwrap_or("?");
         let line = spans.line_of(text, index, key);
         Location {
             file: file.into(),
@@ -127,9 +131,7 @@ pub fn check_fleet(
                 s.goal_place(&fleet.map)
                     .is_some_and(|p| p.kind == PlaceKind::Exit)
             };
-            if !exits(a)
-                && !exits(b)
-                && footprint_gap(&fp, &a.goal_pose, &fp, &b.goal_pose) <= 0.0
+            if !exits(a) && !exits(b) && footprint_gap(&fp, &a.goal_pose, &fp, &b.goal_pose) <= 0.0
             {
                 warnings.push(FleetWarning {
                     at: at(i, "goal"),
@@ -139,16 +141,18 @@ pub fn check_fleet(
                     ),
                 });
             }
-            
         }
     }
     Ok(warnings)
 }
 
+/// Byte spans of one `[[agent]]` table and of its `start` and `goal` values.
+type Spans = (Range<usize>, Option<Range<usize>>, Option<Range<usize>>);
+
 /// Byte spans of each `[[agent]]`'s keys in the fleet text, to name lines.
 #[derive(Debug, Default)]
 struct AgentSpans {
-    agents: Vec<(Range<usize>, Option<Range<usize>>, Option<Range<usize>>)>,
+    agents: Vec<Spans>,
 }
 
 #[derive(Deserialize)]
@@ -193,10 +197,12 @@ impl AgentSpans {
             k.as_ref().unwrap_or(whole).start
         });
         match offset {
-            Some(o) => 1 + text.as_bytes()[..o.min(text.len())]
-                .iter()
-                .filter(|b| **b == b'\n')
-                .count(),
+            Some(o) => {
+                1 + text.as_bytes()[..o.min(text.len())]
+                    .iter()
+                    .filter(|b| **b == b'\n')
+                    .count()
+            }
             None => 1,
         }
     }

@@ -56,11 +56,13 @@ impl Shutdown {
 /// Runs one agent in this process, on a Zenoh session of its own, until `shutdown`.
 /// Implemented by the real agent's adapter and by [`crate::scripted::ScriptedRunner`].
 pub trait AgentRunner: Send + Sync + 'static {
-    /// Runs agent `id` of `fleet` on `session`.
+    /// Runs agent `id` of `fleet` on `session`; `seed` is the episode's extra seed (the
+    /// agent mixes it into its planner's).
     fn run(
         &self,
         fleet: Arc<Fleet>,
         id: AgentId,
+        seed: u64,
         session: zenoh::Session,
         shutdown: Shutdown,
     ) -> Pin<Box<dyn Future<Output = Result<(), String>> + Send>>;
@@ -69,8 +71,8 @@ pub trait AgentRunner: Send + Sync + 'static {
 /// How the agents are started.
 #[derive(Clone)]
 pub enum AgentLaunch {
-    /// One child process per vehicle:
-    /// `<program> run --fleet <run>/fleet.toml --id <id> --body sim --zenoh <cfg> [--method M]`.
+    /// One child process per vehicle: `<program> run --fleet <fleet.toml> --id <id> --body sim
+    /// --zenoh <cfg> --seed <N> [--method M]`.
     Processes {
         /// The agent binary (`cape-agent`, found next to `cape-sim` by default).
         program: PathBuf,
@@ -101,7 +103,8 @@ pub struct RunOptions {
     pub out: Option<PathBuf>,
     /// Where default run folders go (default `runs`).
     pub runs_dir: PathBuf,
-    /// Overrides the fleet's `world.seed`.
+    /// The episode's seed: passed to every agent (`--seed`), which mixes it with the fleet's
+    /// `world.seed`; default 0 (the fleet's seed alone).
     pub seed: Option<u64>,
     /// The clock.
     pub clock: ClockOptions,
@@ -231,10 +234,10 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> RunError + '_ {
     }
 }
 
-/// A fleet file, read, loaded, seeded and checked for the simulator.
+/// A fleet file, read, loaded and checked for the simulator.
 #[derive(Debug, Clone)]
 pub struct PreparedFleet {
-    /// The fleet, with the seed override applied.
+    /// The fleet.
     pub fleet: Fleet,
     /// The file's text.
     pub text: String,
@@ -243,9 +246,9 @@ pub struct PreparedFleet {
 }
 
 /// Reads, loads and checks a fleet file (everything `cape-sim run` refuses before it starts
-/// anything), applying `seed` over `world.seed`.
-pub fn prepare_fleet(path: &Path, seed: Option<u64>) -> Result<PreparedFleet, RunError> {
-    let mut fleet = Fleet::load(path)?;
+/// anything).
+pub fn prepare_fleet(path: &Path) -> Result<PreparedFleet, RunError> {
+    let fleet = Fleet::load(path)?;
     let text = std::fs::read_to_string(path).map_err(|source| {
         RunError::Fleet(FleetError::Read {
             file: path.display().to_string(),
@@ -253,9 +256,6 @@ pub fn prepare_fleet(path: &Path, seed: Option<u64>) -> Result<PreparedFleet, Ru
         })
     })?;
     let warnings = check_fleet(&fleet, &path.display().to_string(), &text)?;
-    if let Some(s) = seed {
-        fleet.world.seed = s;
-    }
     Ok(PreparedFleet {
         fleet,
         text,
@@ -263,28 +263,19 @@ pub fn prepare_fleet(path: &Path, seed: Option<u64>) -> Result<PreparedFleet, Ru
     })
 }
 
-/// The fleet file the agents of a run read: the original with `map` made absolute and
-/// `world.seed` set (comments are not kept).
-pub fn effective_fleet_toml(prepared: &PreparedFleet) -> String {
+/// The fleet file as recorded in the run folder (`fleet.toml`): the original keys with `map`
+/// made absolute, so it loads from there (comments are not kept).
+pub fn recorded_fleet_toml(prepared: &PreparedFleet, original: &Path) -> String {
     let mut table: toml::Table = match toml::from_str(&prepared.text) {
         Ok(t) => t,
         Err(_) => return prepared.text.clone(),
     };
     let map = std::fs::canonicalize(&prepared.fleet.map_path)
         .unwrap_or_else(|_| prepared.fleet.map_path.clone());
-    table.insert(
-        "map".into(),
-        toml::Value::String(map.display().to_string()),
-    );
-    if let Some(toml::Value::Table(world)) = table.get_mut("world") {
-        world.insert(
-            "seed".into(),
-            toml::Value::Integer(i64::try_from(prepared.fleet.world.seed).unwrap_or(i64::MAX)),
-        );
-    }
+    table.insert("map".into(), toml::Value::String(map.display().to_string()));
     format!(
-        "# The fleet of this run, as its agents read it ({}).\n{}",
-        prepared.fleet.name,
+        "# The fleet of this run, from {}.\n{}",
+        original.display(),
         toml::to_string(&table).unwrap_or_else(|_| prepared.text.clone())
     )
 }
@@ -398,6 +389,7 @@ impl Children {
         ids: &[AgentId],
         fleet_file: &Path,
         zenoh_file: &Path,
+        seed: u64,
         method: Option<&str>,
         logs: &Path,
     ) -> Result<Children, RunError> {
@@ -416,7 +408,9 @@ impl Children {
                 .arg("--body")
                 .arg("sim")
                 .arg("--zenoh")
-                .arg(zenoh_file);
+                .arg(zenoh_file)
+                .arg("--seed")
+                .arg(seed.to_string());
             if let Some(m) = method {
                 cmd.arg("--method").arg(m);
             }
@@ -504,7 +498,7 @@ pub async fn run(
     shutdown: impl Future<Output = ()>,
 ) -> Result<RunOutcome, RunError> {
     tokio::pin!(shutdown);
-    let prepared = prepare_fleet(&opts.fleet_file, opts.seed)?;
+    let prepared = prepare_fleet(&opts.fleet_file)?;
     let fleet = Arc::new(prepared.fleet.clone());
     for w in &prepared.warnings {
         tracing::warn!("{w}");
@@ -525,7 +519,11 @@ pub async fn run(
     };
     std::fs::create_dir_all(&folder).map_err(io_err(&folder))?;
     let fleet_copy = folder.join("fleet.toml");
-    std::fs::write(&fleet_copy, effective_fleet_toml(&prepared)).map_err(io_err(&fleet_copy))?;
+    std::fs::write(
+        &fleet_copy,
+        recorded_fleet_toml(&prepared, &opts.fleet_file),
+    )
+    .map_err(io_err(&fleet_copy))?;
 
     let config = sim_zenoh_config(opts.zenoh.as_deref())?;
     let session = zenoh::open(config)
@@ -569,27 +567,33 @@ async fn run_on_session(
 
     // Each vehicle's steps alone, planned while the agents start.
     let f = fleet.clone();
-    let seed = fleet.world.seed;
+    let agent_seed = opts.seed.unwrap_or(0);
+    let seed = fleet.world.seed ^ agent_seed;
     let optimal =
         tokio::task::spawn_blocking(move || crate::optimal::optimal_steps_alone(&f, seed));
 
     let mut children = Children::default();
     let mut tasks: Option<Tasks> = None;
+    // The agents' Zenoh config: the given file, or a loopback peer connecting here (also
+    // written for agents started elsewhere: `--zenoh <run>/zenoh-agents.json5`).
+    let zenoh_file = match &opts.zenoh {
+        Some(p) => std::fs::canonicalize(p).unwrap_or_else(|_| p.clone()),
+        None => {
+            let p = folder.join("zenoh-agents.json5");
+            std::fs::write(&p, agent_zenoh_json5(&endpoints)).map_err(io_err(&p))?;
+            p
+        }
+    };
     match &opts.agents {
         AgentLaunch::Processes { program } => {
-            let zenoh_file = match &opts.zenoh {
-                Some(p) => std::fs::canonicalize(p).unwrap_or_else(|_| p.clone()),
-                None => {
-                    let p = folder.join("zenoh-agents.json5");
-                    std::fs::write(&p, agent_zenoh_json5(&endpoints)).map_err(io_err(&p))?;
-                    p
-                }
-            };
+            let fleet_file =
+                std::fs::canonicalize(&opts.fleet_file).unwrap_or_else(|_| opts.fleet_file.clone());
             children = Children::spawn(
                 program,
                 ids,
-                &folder.join("fleet.toml"),
+                &fleet_file,
                 &zenoh_file,
+                agent_seed,
                 opts.method.as_deref(),
                 &folder.join("agents"),
             )?;
@@ -606,7 +610,13 @@ async fn run_on_session(
                 let s = zenoh::open(config)
                     .await
                     .map_err(|e| RunError::Zenoh(e.to_string()))?;
-                let fut = runner.run(fleet.clone(), id.clone(), s.clone(), signal.clone());
+                let fut = runner.run(
+                    fleet.clone(),
+                    id.clone(),
+                    agent_seed,
+                    s.clone(),
+                    signal.clone(),
+                );
                 let h = tokio::spawn(async move {
                     let r = fut.await;
                     let _ = s.close().await;
@@ -616,7 +626,9 @@ async fn run_on_session(
             }
             tasks = Some(Tasks { stop, handles });
         }
-        AgentLaunch::External => {}
+        AgentLaunch::External => {
+            tracing::info!(config = %zenoh_file.display(), "waiting for agents started elsewhere");
+        }
     }
 
     let outcome = async {
@@ -658,7 +670,7 @@ async fn run_on_session(
     let optimal_steps = optimal.await.unwrap_or_default();
     let facts = RunFacts {
         fleet: fleet.name.clone(),
-        seed: fleet.world.seed,
+        seed: opts.seed.unwrap_or(fleet.world.seed),
         method: opts.method.clone(),
         realtime: matches!(opts.clock.mode, crate::bridge::ClockMode::Realtime { .. }),
         optimal_steps,
@@ -702,23 +714,26 @@ mod tests {
     fn the_sim_config_is_a_loopback_router() {
         let c = sim_zenoh_config(None).unwrap();
         assert!(c.get_json("mode").unwrap().contains("router"));
-        assert!(c.get_json("listen/endpoints").unwrap().contains("127.0.0.1:0"));
+        assert!(c
+            .get_json("listen/endpoints")
+            .unwrap()
+            .contains("127.0.0.1:0"));
     }
 
     #[test]
-    fn the_effective_fleet_loads_with_the_seed() {
+    fn the_recorded_fleet_loads_from_anywhere() {
         let path = concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/../fleet_configs/parking_lot_3car.toml"
         );
-        let p = prepare_fleet(Path::new(path), Some(42)).unwrap();
-        let text = effective_fleet_toml(&p);
+        let p = prepare_fleet(Path::new(path)).unwrap();
+        let text = recorded_fleet_toml(&p, Path::new(path));
         let dir = std::env::temp_dir().join(format!("cape-sim-eff-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let f = dir.join("fleet.toml");
         std::fs::write(&f, text).unwrap();
         let again = Fleet::load(&f).unwrap();
-        assert_eq!(again.world.seed, 42);
+        assert_eq!(again.world, p.fleet.world);
         assert_eq!(again.agents, p.fleet.agents);
         assert_eq!(again.map, p.fleet.map);
     }

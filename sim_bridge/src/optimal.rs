@@ -98,6 +98,12 @@ mod tests {
         let f = Fleet::load(Path::new(dir).join("open_2car.toml")).unwrap();
         // 2400 straight, 150 per step.
         assert_eq!(optimal_steps_alone(&f, 0)["car_1"], Some(16));
+        let costs = CostMap::new(&f.map, &f.vehicle);
+        let a = &f.agents[0];
+        assert_eq!(
+            grid_estimate(&costs, a.start_pose, a.goal_pose, 150.0),
+            Some(16)
+        );
     }
 
     #[test]

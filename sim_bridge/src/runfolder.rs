@@ -43,9 +43,7 @@ pub fn write(
     jsonl(&dir.join("trace.jsonl"), &rec.trace)?;
     let mut decisions = rec.decisions.clone();
     // Arrival order differs between runs; step, agent and seq do not.
-    decisions.sort_by(|a, b| {
-        (a.step, a.id.as_str(), a.seq).cmp(&(b.step, b.id.as_str(), b.seq))
-    });
+    decisions.sort_by(|a, b| (a.step, a.id.as_str(), a.seq).cmp(&(b.step, b.id.as_str(), b.seq)));
     jsonl(&dir.join("decisions.jsonl"), &decisions)?;
     let html = crate::replay::replay_html(fleet, world, rec, &decisions, metrics);
     write_file(&dir.join("replay.html"), html.as_bytes())?;

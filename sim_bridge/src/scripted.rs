@@ -174,8 +174,9 @@ pub async fn run_scripted(
             continue;
         }
         let here = Pose::new(st.x, st.y, st.theta);
-        let pose = cape_protocol::Pose::new(id.clone(), pose_seq.next_seq(), here.x, here.y, here.theta)
-            .at_step(k);
+        let pose =
+            cape_protocol::Pose::new(id.clone(), pose_seq.next_seq(), here.x, here.y, here.theta)
+                .at_step(k);
         let _ = pose_pub.put(encode(&pose)).await;
         if script.decision && k == 0 {
             let d = fake_decision(&id, &path, &fleet);
@@ -248,7 +249,9 @@ async fn send_garbage(
     seq: &mut SeqCounter,
 ) {
     let _ = cmd_pub.put(b"{not json".to_vec()).await;
-    let _ = cmd_pub.put(vec![b' '; cape_protocol::MAX_MESSAGE_BYTES + 1]).await;
+    let _ = cmd_pub
+        .put(vec![b' '; cape_protocol::MAX_MESSAGE_BYTES + 1])
+        .await;
     let _ = cmd_pub
         .put(br#"{"v":99,"id":"x","seq":0,"step":0,"motion":{"type":"hold"}}"#.to_vec())
         .await;
@@ -373,6 +376,7 @@ impl AgentRunner for ScriptedRunner {
         &self,
         fleet: Arc<Fleet>,
         id: AgentId,
+        _seed: u64,
         session: zenoh::Session,
         shutdown: Shutdown,
     ) -> Pin<Box<dyn Future<Output = Result<(), String>> + Send>> {

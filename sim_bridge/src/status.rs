@@ -79,10 +79,23 @@ pub fn summary_table(m: &Metrics, folder: &Path) -> String {
         m.wall_ms / 1000.0,
         m.steps_per_s
     ));
-    let idw = m.vehicles.iter().map(|v| v.id.len()).max().unwrap_or(2).max(7);
+    let idw = m
+        .vehicles
+        .iter()
+        .map(|v| v.id.len())
+        .max()
+        .unwrap_or(2)
+        .max(7);
     out.push_str(&format!(
         "{:<idw$}  {:<9} {:>6} {:>8} {:>6} {:>12} {:>11} {:>10}\n",
-        "vehicle", "outcome", "steps", "optimal", "holds", "negotiations", "decision_ms", "collisions"
+        "vehicle",
+        "outcome",
+        "steps",
+        "optimal",
+        "holds",
+        "negotiations",
+        "decision_ms",
+        "collisions"
     ));
     for v in &m.vehicles {
         let outcome = serde_json::to_value(v.outcome)
@@ -94,7 +107,9 @@ pub fn summary_table(m: &Metrics, folder: &Path) -> String {
             v.id,
             outcome,
             v.steps,
-            v.optimal_steps.map(|s| s.to_string()).unwrap_or_else(|| "-".into()),
+            v.optimal_steps
+                .map(|s| s.to_string())
+                .unwrap_or_else(|| "-".into()),
             v.holds,
             v.negotiations,
             v.decision_ms_mean,
@@ -102,7 +117,10 @@ pub fn summary_table(m: &Metrics, folder: &Path) -> String {
         ));
     }
     for c in &m.collisions {
-        out.push_str(&format!("collision at step {}: {} – {}\n", c.step, c.a, c.b));
+        out.push_str(&format!(
+            "collision at step {}: {} – {}\n",
+            c.step, c.a, c.b
+        ));
     }
     let dropped = m.messages.malformed
         + m.messages.oversized

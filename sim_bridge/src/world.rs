@@ -795,8 +795,18 @@ pose = [3600, 500, 0]
     #[test]
     fn an_exited_vehicle_leaves_the_world() {
         let mut w = world(vec![
-            setup("a", [3500.0, 500.0, 0.0], [3600.0, 500.0, 0.0], GoalKind::Exit),
-            setup("b", [3600.0, 900.0, -90.0], [3600.0, 300.0, -90.0], GoalKind::Park),
+            setup(
+                "a",
+                [3500.0, 500.0, 0.0],
+                [3600.0, 500.0, 0.0],
+                GoalKind::Exit,
+            ),
+            setup(
+                "b",
+                [3600.0, 900.0, -90.0],
+                [3600.0, 300.0, -90.0],
+                GoalKind::Park,
+            ),
         ]);
         let r = w.apply(&BTreeMap::from([
             (id("a"), mv(3600.0, 500.0, 0.0)),
@@ -818,8 +828,18 @@ pose = [3600, 500, 0]
     #[test]
     fn a_parked_vehicle_stays_an_obstacle() {
         let mut w = world(vec![
-            setup("a", [1000.0, 500.0, 0.0], [1100.0, 500.0, 0.0], GoalKind::Park),
-            setup("b", [1600.0, 500.0, 180.0], [600.0, 500.0, 180.0], GoalKind::Park),
+            setup(
+                "a",
+                [1000.0, 500.0, 0.0],
+                [1100.0, 500.0, 0.0],
+                GoalKind::Park,
+            ),
+            setup(
+                "b",
+                [1600.0, 500.0, 180.0],
+                [600.0, 500.0, 180.0],
+                GoalKind::Park,
+            ),
         ]);
         w.apply(&BTreeMap::from([
             (id("a"), mv(1100.0, 500.0, 0.0)),
@@ -854,8 +874,18 @@ pose = [3600, 500, 0]
     fn head_on_contact_is_found() {
         // Fronts 10 apart; both close by 10 more: they overlap at the end of the step.
         let mut w = world(vec![
-            setup("a", [1000.0, 800.0, 0.0], [3000.0, 800.0, 0.0], GoalKind::Park),
-            setup("b", [1460.0, 800.0, 180.0], [500.0, 800.0, 180.0], GoalKind::Park),
+            setup(
+                "a",
+                [1000.0, 800.0, 0.0],
+                [3000.0, 800.0, 0.0],
+                GoalKind::Park,
+            ),
+            setup(
+                "b",
+                [1460.0, 800.0, 180.0],
+                [500.0, 800.0, 180.0],
+                GoalKind::Park,
+            ),
         ]);
         let r = w.apply(&BTreeMap::from([
             (id("a"), mv(1010.0, 800.0, 0.0)),
@@ -873,8 +903,18 @@ pose = [3600, 500, 0]
         // a's footprint at both ends of the turn, but a's corner (radius 246) sweeps it.
         let turn = || {
             world(vec![
-                setup("a", [1000.0, 1000.0, 0.0], [3000.0, 1000.0, 0.0], GoalKind::Park),
-                setup("b", [1395.0, 1270.0, 0.0], [3000.0, 2500.0, 0.0], GoalKind::Park),
+                setup(
+                    "a",
+                    [1000.0, 1000.0, 0.0],
+                    [3000.0, 1000.0, 0.0],
+                    GoalKind::Park,
+                ),
+                setup(
+                    "b",
+                    [1395.0, 1270.0, 0.0],
+                    [3000.0, 2500.0, 0.0],
+                    GoalKind::Park,
+                ),
             ])
         };
         let mut w = turn();
@@ -898,7 +938,12 @@ pose = [3600, 500, 0]
             [3000.0, 1000.0, 0.0],
             GoalKind::Park,
         )]);
-        assert!(w.statics().pose_clearance(&Pose::new(1833.0, 1233.0, 90.0)).distance > 60.0);
+        assert!(
+            w.statics()
+                .pose_clearance(&Pose::new(1833.0, 1233.0, 90.0))
+                .distance
+                > 60.0
+        );
         let r = w.apply(&BTreeMap::from([(id("a"), mv(1833.0, 1233.0, 90.0))]));
         assert_eq!(r.collisions.len(), 1, "{r:?}");
         assert_eq!(r.collisions[0].b, "obstacle:pillar");
@@ -931,8 +976,18 @@ pose = [3600, 500, 0]
     fn near_misses_are_not_collisions() {
         // Side by side, 5 units apart, both driving east: never touching.
         let mut w = world(vec![
-            setup("a", [1000.0, 1000.0, 0.0], [3000.0, 1000.0, 0.0], GoalKind::Park),
-            setup("b", [1000.0, 1205.0, 0.0], [3000.0, 1205.0, 0.0], GoalKind::Park),
+            setup(
+                "a",
+                [1000.0, 1000.0, 0.0],
+                [3000.0, 1000.0, 0.0],
+                GoalKind::Park,
+            ),
+            setup(
+                "b",
+                [1000.0, 1205.0, 0.0],
+                [3000.0, 1205.0, 0.0],
+                GoalKind::Park,
+            ),
         ]);
         let r = w.apply(&BTreeMap::from([
             (id("a"), mv(1150.0, 1000.0, 0.0)),
@@ -1026,8 +1081,18 @@ pose = [3600, 500, 0]
     #[test]
     fn unresponsive_vehicles_hold_and_end_as_crashed() {
         let mut w = world(vec![
-            setup("a", [500.0, 500.0, 0.0], [900.0, 500.0, 0.0], GoalKind::Park),
-            setup("b", [500.0, 1500.0, 0.0], [650.0, 1500.0, 0.0], GoalKind::Park),
+            setup(
+                "a",
+                [500.0, 500.0, 0.0],
+                [900.0, 500.0, 0.0],
+                GoalKind::Park,
+            ),
+            setup(
+                "b",
+                [500.0, 1500.0, 0.0],
+                [650.0, 1500.0, 0.0],
+                GoalKind::Park,
+            ),
         ]);
         assert!(w.set_unresponsive("a", true));
         assert!(!w.set_unresponsive("a", true));
@@ -1080,8 +1145,18 @@ pose = [3600, 500, 0]
             &map(),
             VehicleParams::default(),
             vec![
-                setup("a", [500.0, 500.0, 0.0], [900.0, 500.0, 0.0], GoalKind::Park),
-                setup("a", [500.0, 1500.0, 0.0], [900.0, 1500.0, 0.0], GoalKind::Park),
+                setup(
+                    "a",
+                    [500.0, 500.0, 0.0],
+                    [900.0, 500.0, 0.0],
+                    GoalKind::Park,
+                ),
+                setup(
+                    "a",
+                    [500.0, 1500.0, 0.0],
+                    [900.0, 1500.0, 0.0],
+                    GoalKind::Park,
+                ),
             ],
             10,
         );

@@ -11,7 +11,10 @@ use std::sync::Arc;
 use std::time::Duration;
 
 #[derive(Parser)]
-#[command(name = "cape-scripted-agent", about = "Scripted stand-in agent for cape-sim tests")]
+#[command(
+    name = "cape-scripted-agent",
+    about = "Scripted stand-in agent for cape-sim tests"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Cmd,
@@ -40,6 +43,9 @@ struct Args {
     /// Accepted for `cape-agent` compatibility; ignored.
     #[arg(long)]
     method: Option<String>,
+    /// Accepted for `cape-agent` compatibility; ignored (scripted agents draw nothing).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
     /// Hold this many steps first.
     #[arg(long, default_value_t = 0)]
     wait: u64,

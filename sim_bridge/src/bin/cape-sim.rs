@@ -20,7 +20,11 @@ use std::sync::Arc;
 use std::time::Duration;
 
 #[derive(Parser)]
-#[command(name = "cape-sim", version, about = "CaPE fleet: the simulated parking lot, its Zenoh bridge and the agent launcher")]
+#[command(
+    name = "cape-sim",
+    version,
+    about = "CaPE fleet: the simulated parking lot, its Zenoh bridge and the agent launcher"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Cmd,
@@ -44,7 +48,7 @@ struct RunArgs {
     /// The run folder (default runs/<fleet>-seed<N> with --seed, else runs/<fleet>-<UTC time>).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Seed of the episode (overrides the fleet's world.seed).
+    /// Seed of the episode: every agent mixes it with the fleet's world.seed (default 0).
     #[arg(long)]
     seed: Option<u64>,
     /// Tick at the fleet's step_hz regardless of agents instead of lockstep.
@@ -89,7 +93,7 @@ fn main() {
         .init();
     let cli = Cli::parse();
     let code = match cli.command {
-        Cmd::Check { fleet } => match prepare_fleet(&fleet, None) {
+        Cmd::Check { fleet } => match prepare_fleet(&fleet) {
             Ok(p) => {
                 for w in &p.warnings {
                     eprintln!("warning: {w}");
@@ -124,6 +128,14 @@ fn run(args: RunArgs) -> anyhow::Result<i32> {
         .build()
         .context("starting the tokio runtime")?;
     rt.block_on(async move {
+        // Bad input first: refuse the fleet before looking for agents or opening anything.
+        let step_hz = match prepare_fleet(&args.fleet) {
+            Ok(p) => p.fleet.world.step_hz,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return Ok(e.exit_code());
+            }
+        };
         let agents = if args.no_spawn {
             AgentLaunch::External
         } else if args.in_process {
@@ -166,11 +178,7 @@ fn run(args: RunArgs) -> anyhow::Result<i32> {
             ..ClockOptions::default()
         };
         if args.realtime {
-            // The step rate is the fleet's; a bad fleet is reported by run() below.
-            let hz = cape_planner::fleet::Fleet::load(&args.fleet)
-                .map(|f| f.world.step_hz)
-                .unwrap_or(5.0);
-            opts.clock.mode = ClockMode::Realtime { step_hz: hz };
+            opts.clock.mode = ClockMode::Realtime { step_hz };
         }
         let mut status = StatusLine::for_stderr();
         let result = cape_sim::launch::run(&opts, |p| status.update(p), shutdown_signal()).await;
