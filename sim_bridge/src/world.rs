@@ -15,9 +15,10 @@
 //!   `max_step × 1.001` long ([`MAX_STEP_SLACK`]); anything else is rejected and the vehicle
 //!   holds.
 //! - Contact is a collision: two vehicles whose footprints touch at any moment of the step
-//!   ([`step_separation`] is 0), or a vehicle whose footprint swept along its step touches an
-//!   obstacle or leaves the map ([`World::step_clearance`] is 0). The margins (`safety_margin`,
-//!   `separation`) are the planners' business, not the world's.
+//!   ([`footprints_touch`], a contact search on the planner's `footprint_gap` along the
+//!   motion model, exact to [`CONTACT_TOLERANCE`]), or a vehicle whose footprint swept along
+//!   its step touches an obstacle or leaves the map ([`World::step_clearance`] is 0). The
+//!   margins (`safety_margin`, `separation`) are the planners' business, not the world's.
 //! - A vehicle within [`ARRIVAL_DISTANCE`] and [`ARRIVAL_HEADING_DEG`] of its goal after a
 //!   step has arrived: at a parking goal it stays as an obstacle; at an exit it leaves the
 //!   world (no more collision checks).
@@ -30,7 +31,7 @@
 //! done (arrived, exited, collided or unresponsive) ends it ([`EndReason::AllDone`]);
 //! `max_steps` steps executed end it ([`EndReason::MaxSteps`]).
 
-use cape_planner::collision::{step_separation, Nearest, World};
+use cape_planner::collision::{footprint_gap, Nearest, World};
 use cape_planner::geom::{angle_diff_deg, Footprint, Pose, VehicleParams};
 use cape_planner::map::{Map, PlaceKind};
 use cape_protocol::{AgentId, Command, Motion, VehicleStatus};
@@ -45,6 +46,10 @@ pub const ARRIVAL_HEADING_DEG: f64 = 1.0;
 
 /// A commanded move may be this factor longer than `max_step` (rounding in agents' paths).
 pub const MAX_STEP_SLACK: f64 = 1.001;
+
+/// Two footprints closer than this (map units) at some moment of a step may be reported as
+/// touching, and overlapping ones are always reported: the contact search's resolution.
+pub const CONTACT_TOLERANCE: f64 = 0.05;
 
 /// What the other party of a collision with the static world is called in
 /// `metrics.json`: `obstacle:<name>`, or this for the map boundary.
@@ -591,7 +596,7 @@ impl SimWorld {
                 if centre_min_distance(&a0, &a1, &b0, &b1) > reach {
                     continue;
                 }
-                if step_separation(&fp, &a0, &a1, &fp, &b0, &b1) <= 0.0 {
+                if footprints_touch(&fp, &a0, &a1, &fp, &b0, &b1) {
                     hit[i] = true;
                     hit[j] = true;
                     report.collisions.push(Collision {
@@ -682,6 +687,65 @@ impl SimWorld {
 pub fn at_goal(pose: &Pose, goal: &Pose) -> bool {
     pose.distance(goal) <= ARRIVAL_DISTANCE
         && angle_diff_deg(pose.theta, goal.theta).abs() <= ARRIVAL_HEADING_DEG
+}
+
+/// True when two footprints moving through the same step (`a0 → a1`, `b0 → b1`, each by the
+/// motion model of [`Pose::lerp`]) touch or overlap at some moment of it. Overlap is always
+/// found; a closest approach of less than [`CONTACT_TOLERANCE`] may count as touching.
+///
+/// Branch and bound on the gap `g(t)` (the planner's [`footprint_gap`] at time `t`), which
+/// changes no faster than the footprints' *relative* speed: `|Δa − Δb|` of the centres plus
+/// each circumradius times its turn (radians). On `[t0, t1]` the gap is at least
+/// `(g0 + g1 − speed (t1 − t0)) / 2`, so an interval with a positive bound holds no contact.
+/// Two vehicles driving side by side at the same speed have a constant gap: one evaluation
+/// at each end decides.
+pub fn footprints_touch(
+    fa: &Footprint,
+    a0: &Pose,
+    a1: &Pose,
+    fb: &Footprint,
+    b0: &Pose,
+    b1: &Pose,
+) -> bool {
+    let turn = |p: &Pose, q: &Pose| angle_diff_deg(q.theta, p.theta).abs().to_radians();
+    let rel = ((a1.x - a0.x) - (b1.x - b0.x)).hypot((a1.y - a0.y) - (b1.y - b0.y));
+    let speed = rel + fa.circumradius() * turn(a0, a1) + fb.circumradius() * turn(b0, b1);
+    let gap = |t: f64| footprint_gap(fa, &a0.lerp(a1, t), fb, &b0.lerp(b1, t));
+    let (g0, g1) = (gap(0.0), gap(1.0));
+    if g0 <= 0.0 || g1 <= 0.0 {
+        return true;
+    }
+    if !speed.is_finite() {
+        return false;
+    }
+    let mut stack = vec![(0.0_f64, 1.0_f64, g0, g1)];
+    let mut evaluations = 2usize;
+    while let Some((t0, t1, g0, g1)) = stack.pop() {
+        let slack = speed * (t1 - t0);
+        if 0.5 * (g0 + g1 - slack) > 0.0 {
+            continue;
+        }
+        // The interval's minimum is within slack / 2 of its smaller end: resolved.
+        if 0.5 * slack < CONTACT_TOLERANCE {
+            if g0.min(g1) < CONTACT_TOLERANCE {
+                return true;
+            }
+            continue;
+        }
+        if evaluations >= 100_000 {
+            // Unreachable for finite steps (the intervals halve); stay on the safe side.
+            return true;
+        }
+        let tm = 0.5 * (t0 + t1);
+        let gm = gap(tm);
+        evaluations += 1;
+        if gm <= 0.0 {
+            return true;
+        }
+        stack.push((t0, tm, g0, gm));
+        stack.push((tm, t1, gm, g1));
+    }
+    false
 }
 
 /// Smallest distance between two centres moving linearly through the same step.
@@ -1164,6 +1228,39 @@ pose = [3600, 500, 0]
     }
 
     proptest::proptest! {
+        /// The contact search agrees with the planner's `step_separation` (which never
+        /// over-reports a gap and is at most 0.5 below it): contact means a reported gap of 0,
+        /// and a reported gap above the tolerances means no contact.
+        #[test]
+        fn contact_agrees_with_step_separation(
+            ax in 0.0f64..600.0, ay in -300.0f64..300.0, at in -180.0f64..180.0,
+            dax in -150.0f64..150.0, day in -150.0f64..150.0, dat in -90.0f64..90.0,
+            bt in -180.0f64..180.0,
+            dbx in -150.0f64..150.0, dby in -150.0f64..150.0, dbt in -90.0f64..90.0,
+        ) {
+            let fp = VehicleParams::default().footprint;
+            let a0 = Pose::new(ax, ay, at);
+            let a1 = Pose::new(ax + dax, ay + day, at + dat);
+            let b0 = Pose::new(0.0, 0.0, bt);
+            let b1 = Pose::new(dbx, dby, bt + dbt);
+            let touch = footprints_touch(&fp, &a0, &a1, &fp, &b0, &b1);
+            let sep = cape_planner::collision::step_separation(&fp, &a0, &a1, &fp, &b0, &b1);
+            if touch {
+                proptest::prop_assert!(sep <= CONTACT_TOLERANCE, "touch but separation {sep}");
+            }
+            if sep > cape_planner::collision::SEPARATION_TOLERANCE + CONTACT_TOLERANCE {
+                proptest::prop_assert!(!touch, "separation {sep} but touch");
+            }
+            // And against dense sampling: a sampled overlap is always found.
+            let sampled = (0..=200).any(|k| {
+                let t = f64::from(k) / 200.0;
+                footprint_gap(&fp, &a0.lerp(&a1, t), &fp, &b0.lerp(&b1, t)) <= 0.0
+            });
+            if sampled {
+                proptest::prop_assert!(touch);
+            }
+        }
+
         /// Whatever the commands, the world never panics, poses stay finite, and an accepted
         /// move is never longer than max_step × 1.001.
         #[test]

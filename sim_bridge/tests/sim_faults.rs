@@ -129,9 +129,9 @@ async fn garbage_is_dropped_counted_and_rejected() {
     );
     assert!(m.rejected_commands >= 15, "{m:?}");
     for v in &r.metrics.vehicles {
-        assert!(v.rejected >= 15);
-        assert_eq!(v.moves, 16);
-        assert_eq!(v.steps, 31);
+        assert!(v.rejected >= 15, "{v:?}");
+        assert_eq!(v.moves, 16, "{v:?}");
+        assert_eq!(v.steps, 31, "{v:?}");
     }
     let trace = jsonl(&out.join("trace.jsonl"));
     let hold = trace[2]["vehicles"][0]["hold"].as_str().unwrap_or("");

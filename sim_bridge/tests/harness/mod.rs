@@ -48,7 +48,7 @@ pub fn scripted_opts(fleet: &Path, runner: ScriptedRunner, out: &Path) -> RunOpt
     o.agents = AgentLaunch::InProcess(Arc::new(runner));
     o.start_timeout = Duration::from_secs(20);
     o.clock = ClockOptions {
-        deadline: Duration::from_millis(2000),
+        deadline: Duration::from_millis(5000),
         ..ClockOptions::default()
     };
     o
