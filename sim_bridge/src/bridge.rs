@@ -600,11 +600,12 @@ impl Bridge {
                     }
                 }
             }
+            let answered: BTreeSet<AgentId> = actions.keys().cloned().collect();
             rec.trace.push(self.trace_line(
                 world,
                 &last_holds,
                 std::mem::take(&mut last_collisions),
-                true,
+                &answered,
             ));
             let actions: BTreeMap<AgentId, Action> =
                 actions.into_iter().map(|(id, (_, a))| (id, a)).collect();
@@ -636,7 +637,7 @@ impl Bridge {
         // The final states, so agents see their vehicle's end, and the last trace line.
         self.publish_states(world).await;
         rec.trace
-            .push(self.trace_line(world, &last_holds, last_collisions, false));
+            .push(self.trace_line(world, &last_holds, last_collisions, &BTreeSet::new()));
         // Decisions that are already on their way.
         while let Ok(ev) = self.events.try_recv() {
             if !matches!(ev, Event::Command(..)) {
@@ -710,7 +711,7 @@ impl Bridge {
         world: &SimWorld,
         holds: &BTreeMap<AgentId, Hold>,
         collisions: Vec<crate::world::Collision>,
-        with_announced: bool,
+        answered: &BTreeSet<AgentId>,
     ) -> TraceLine {
         let k = world.step();
         TraceLine {
@@ -725,7 +726,9 @@ impl Bridge {
                     theta: v.pose.theta,
                     status: v.status(),
                     hold: holds.get(&v.id).map(Hold::describe),
-                    announced: if with_announced {
+                    // Only for vehicles that answered this step: their agents announce
+                    // before they command, so this does not depend on timing.
+                    announced: if answered.contains(&v.id) {
                         self.announced
                             .get(&v.id)
                             .filter(|p| p.step == Some(k))

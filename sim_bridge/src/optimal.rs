@@ -1,29 +1,44 @@
-//! Each vehicle's `optimal_steps` (design §10): its steps when alone on the map.
+//! Each vehicle's `optimal_steps` (design §10): its steps when alone on the map, i.e. the
+//! step count of the shortest candidate of the homotopy-aware RRT
+//! ([`cape_planner::rrt::plan_candidates`], K = 3, the episode's seed) with no other vehicle
+//! on the map. Deterministic for a given seed.
 //!
-//! The figure should be the step count of the shortest candidate of the homotopy-aware RRT
-//! (`cape_planner::rrt::plan_candidates`) with no other vehicle on the map. Until that planner
-//! is on `main`, [`optimal_steps_alone`] uses [`grid_estimate`]: the length of the shortest
-//! grid route of the planner's cost map (`cape_planner::costmap`), divided into `max_step`
-//! segments, plus one step for every 90° the heading must turn in place at the ends. Both are
-//! deterministic for a given seed.
+//! Should the planner find no path, [`grid_estimate`] stands in (logged as a warning): the
+//! shortest grid route of the planner's cost map (`cape_planner::costmap`), shortcut along
+//! lines of sight, cut into `max_step` segments, plus a step per 90° the ends must turn.
 
+use cape_planner::collision::World;
 use cape_planner::costmap::{Cell, CostMap, OccupancyGrid};
 use cape_planner::fleet::Fleet;
 use cape_planner::geom::{angle_diff_deg, heading_deg, steps_needed, Point, Pose};
+use cape_planner::rrt::{plan_candidates, PlanParams};
 use std::collections::BTreeMap;
 
 /// Each vehicle's steps when alone on the map, by id; `None` when no path was found.
 pub fn optimal_steps_alone(fleet: &Fleet, seed: u64) -> BTreeMap<String, Option<u64>> {
-    let _ = seed;
-    let costs = CostMap::new(&fleet.map, &fleet.vehicle);
+    let world = World::new(&fleet.map, fleet.vehicle);
+    let mut costs: Option<CostMap> = None;
     fleet
         .agents
         .iter()
         .map(|a| {
-            (
-                a.id.clone(),
-                grid_estimate(&costs, a.start_pose, a.goal_pose, fleet.vehicle.max_step),
-            )
+            let params = PlanParams {
+                seed,
+                ..PlanParams::default()
+            };
+            let steps = match plan_candidates(&world, a.start_pose, a.goal_pose, &[], &params) {
+                Ok(c) => c
+                    .iter()
+                    .map(|c| c.path.len().saturating_sub(1) as u64)
+                    .min(),
+                Err(e) => {
+                    tracing::warn!(agent = %a.id, error = %e, "no RRT path alone: using the grid estimate");
+                    let costs =
+                        costs.get_or_insert_with(|| CostMap::new(&fleet.map, &fleet.vehicle));
+                    grid_estimate(costs, a.start_pose, a.goal_pose, fleet.vehicle.max_step)
+                }
+            };
+            (a.id.clone(), steps)
         })
         .collect()
 }

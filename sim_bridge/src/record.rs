@@ -36,8 +36,8 @@ pub struct TraceVehicle {
     /// simulator's: no command before the deadline, a rejected command, agent unresponsive).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hold: Option<String>,
-    /// The pose its agent announced for this step (`[x, y, theta]`), when one arrived before
-    /// the step's commands were all in.
+    /// The pose its agent announced for this step (`[x, y, theta]`), for a vehicle whose agent
+    /// answered this step's tick (agents announce before they command).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub announced: Option<[f64; 3]>,
 }

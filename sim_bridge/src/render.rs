@@ -1,20 +1,143 @@
-//! Pictures of an episode. Drawing lives in one place, the planner's renderer
-//! (`cape_planner::render`); this module only turns an episode into what it draws.
-//!
-//! The renderer is not on `main` yet: [`episode_png`] reports that, and the run folder lists
-//! `episode.png` as skipped, until it is wired in here.
+//! Pictures of a fleet, a scene or an episode. Drawing lives in one place, the planner's
+//! renderer ([`cape_planner::render`]); this module only says what to draw.
 
 use crate::record::Recording;
 use crate::world::SimWorld;
 use cape_planner::fleet::Fleet;
+use cape_planner::geom::Pose;
+use cape_planner::render::{render_png, RenderOptions, RenderScene, VehicleMark};
+use cape_planner::scene::Scene;
+use cape_protocol::VehicleStatus;
+use std::path::Path;
 
-/// Why there is no PNG yet.
-pub const RENDERER_PENDING: &str =
-    "the renderer (cape_planner::render) is not on main yet; episode.png is not drawn";
+/// The whole episode as one picture: every vehicle's executed trail, its final pose (an
+/// exited vehicle is not drawn: it left), its goal, and the collisions marked with their step.
+pub fn episode_scene(fleet: &Fleet, world: &SimWorld, rec: &Recording) -> RenderScene {
+    let verdict = if world.success() {
+        "success"
+    } else {
+        "no success"
+    };
+    let mut scene = RenderScene::for_map(&fleet.map).with_title(format!(
+        "{}: {verdict}, {} steps, {} collisions",
+        fleet.name,
+        world.step(),
+        world.collisions().len()
+    ));
+    let fp = fleet.vehicle.footprint;
+    for (i, v) in world.vehicles().iter().enumerate() {
+        let status = v.status();
+        if status != VehicleStatus::Exited {
+            let label = match status {
+                VehicleStatus::Active => v.id.to_string(),
+                s => format!(
+                    "{} {}",
+                    v.id,
+                    serde_json::to_value(s)
+                        .ok()
+                        .and_then(|x| x.as_str().map(str::to_string))
+                        .unwrap_or_default()
+                ),
+            };
+            scene = scene.with_vehicle_mark(VehicleMark {
+                id: v.id.to_string(),
+                pose: v.pose,
+                footprint: fp,
+                colour: i,
+                label,
+            });
+        }
+        let trail: Vec<Pose> = rec
+            .trace
+            .iter()
+            .filter_map(|line| line.vehicles.get(i))
+            .map(|t| Pose::new(t.x, t.y, t.theta))
+            .collect();
+        let goal = fleet
+            .agent(v.id.as_str())
+            .map(|a| goal_label(&a.goal))
+            .unwrap_or_default();
+        scene = scene
+            .with_trail(v.id.to_string(), trail)
+            .with_goal(v.id.to_string(), v.goal, goal);
+    }
+    for c in world.collisions() {
+        let at = |id: &str| -> Option<Pose> {
+            let i = world.vehicles().iter().position(|v| v.id.as_str() == id)?;
+            let line = rec.trace.iter().find(|l| l.step == c.step)?;
+            line.vehicles.get(i).map(|t| Pose::new(t.x, t.y, t.theta))
+        };
+        let pose = match (at(&c.a), at(&c.b)) {
+            (Some(a), Some(b)) => Pose::new(0.5 * (a.x + b.x), 0.5 * (a.y + b.y), 0.0),
+            (Some(a), None) => a,
+            _ => continue,
+        };
+        scene = scene.with_collision(c.step, pose);
+    }
+    scene
+}
 
-/// The top-down PNG of the whole episode: the map, every vehicle's path, its final pose,
-/// its goal, and the collisions marked. Err with a reason when it cannot be drawn.
+fn goal_label(goal: &cape_planner::fleet::PlaceRef) -> String {
+    match goal {
+        cape_planner::fleet::PlaceRef::Place(name) => name.clone(),
+        cape_planner::fleet::PlaceRef::Pose(p) => format!("[{:.0}, {:.0}]", p.x, p.y),
+    }
+}
+
+/// The top-down PNG of the whole episode ([`episode_scene`]). Err with a reason when it
+/// cannot be drawn.
 pub fn episode_png(fleet: &Fleet, world: &SimWorld, rec: &Recording) -> Result<Vec<u8>, String> {
-    let _ = (fleet, world, rec);
-    Err(RENDERER_PENDING.to_string())
+    render_png(&episode_scene(fleet, world, rec), &RenderOptions::default())
+        .map_err(|e| e.to_string())
+}
+
+/// A fleet before it starts: every vehicle at its start with its goal.
+pub fn fleet_scene(fleet: &Fleet) -> RenderScene {
+    let mut scene = RenderScene::for_map(&fleet.map).with_title(format!(
+        "{}: {} vehicles",
+        fleet.name,
+        fleet.agents.len()
+    ));
+    for a in &fleet.agents {
+        scene = scene
+            .with_vehicle(a.id.clone(), a.start_pose, fleet.vehicle.footprint)
+            .with_goal(a.id.clone(), a.goal_pose, goal_label(&a.goal));
+    }
+    scene
+}
+
+/// Why `cape-sim render` could not draw a file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RenderFileError {
+    /// The fleet file is invalid (names file, line and key).
+    #[error("{0}")]
+    Fleet(#[from] cape_planner::fleet::FleetError),
+    /// The scene file is invalid (names file, line and field).
+    #[error("{0}")]
+    Scene(#[from] cape_planner::scene::SceneError),
+    /// The renderer failed.
+    #[error("{0}")]
+    Render(#[from] cape_planner::render::RenderError),
+}
+
+impl RenderFileError {
+    /// 2 for bad input, 1 when drawing failed.
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            RenderFileError::Render(_) => 1,
+            _ => 2,
+        }
+    }
+}
+
+/// Draws a fleet file (`*.toml`: vehicles at their starts, with goals) or a scene file
+/// (`*.json`: as `cape-plan` sees it) as a PNG.
+pub fn render_file(path: &Path) -> Result<Vec<u8>, RenderFileError> {
+    let scene = if path.extension().is_some_and(|e| e == "json") {
+        RenderScene::from_scene(&Scene::load(path)?)
+    } else {
+        fleet_scene(&Fleet::load(path)?)
+    };
+    Ok(render_png(&scene, &RenderOptions::default())?)
 }

@@ -11,7 +11,8 @@
 //! the `cape-plan edit --json` object; `candidates` and `predicted` are drawn when the
 //! report carries them).
 //!
-//! The page sets `data-ready="1"` on `<body>` once drawn and `data-errors` to the number of
+//! `replay.html#step=40` opens at step 40 (default: the last step). The page sets
+//! `data-ready="1"` on `<body>` once drawn and `data-errors` to the number of
 //! script errors it caught (shown in a red box), so a headless browser can check it
 //! (`sim_bridge/tests/check_replay.sh`).
 

@@ -3,6 +3,7 @@
 # root sandbox): it loads offline, draws the last step, and its script reports no errors.
 #
 #   sim_bridge/tests/check_replay.sh <run-folder> [screenshot.png]
+#   REPLAY_STEP=40 sim_bridge/tests/check_replay.sh <run-folder> shot.png   # screenshot step 40
 #
 # Exit 0 when the page is fine, 1 when it is not, 77 when chromium is not installed (the
 # Rust test skips then). Install it with `apt-get install -y chromium`.
@@ -52,7 +53,8 @@ if grep -E 'CONSOLE.*(Uncaught|Error|error)|Failed to load resource|net::ERR_' "
 fi
 
 if [ -n "$shot" ]; then
-  timeout 60 "$browser" "${flags[@]}" --hide-scrollbars --screenshot="$shot" "$url" >/dev/null 2>>"$log" || {
+  # REPLAY_STEP=N screenshots step N instead of the last one.
+  timeout 60 "$browser" "${flags[@]}" --hide-scrollbars --screenshot="$shot" "$url${REPLAY_STEP:+#step=$REPLAY_STEP}" >/dev/null 2>>"$log" || {
     echo "screenshot failed" >&2; fail=1; }
   [ -s "$shot" ] || { echo "empty screenshot" >&2; fail=1; }
 fi

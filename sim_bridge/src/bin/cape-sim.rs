@@ -4,6 +4,7 @@
 //! cape-sim run <fleet.toml> [--out DIR] [--seed N] [--realtime] [--zenoh <cfg.json5>]
 //!              [--in-process] [--method M] [--deadline-ms MS] [--start-timeout-s S]
 //!              [--agent-bin PATH] [--no-spawn] [--scripted]
+//! cape-sim render <fleet.toml|scene.json> --png FILE
 //! cape-sim check <fleet.toml>
 //! ```
 //!
@@ -38,6 +39,14 @@ enum Cmd {
     Check {
         /// The fleet file.
         fleet: PathBuf,
+    },
+    /// Draw a fleet (vehicles at their starts, with goals) or a scene file as a PNG.
+    Render {
+        /// A fleet file (`.toml`) or a scene file (`.json`).
+        file: PathBuf,
+        /// Where to write the PNG.
+        #[arg(long)]
+        png: PathBuf,
     },
 }
 
@@ -106,6 +115,22 @@ fn main() {
                 );
                 0
             }
+            Err(e) => {
+                eprintln!("error: {e}");
+                e.exit_code()
+            }
+        },
+        Cmd::Render { file, png } => match cape_sim::render::render_file(&file) {
+            Ok(bytes) => match std::fs::write(&png, bytes) {
+                Ok(()) => {
+                    println!("{}", png.display());
+                    0
+                }
+                Err(e) => {
+                    eprintln!("error: {}: {e}", png.display());
+                    1
+                }
+            },
             Err(e) => {
                 eprintln!("error: {e}");
                 e.exit_code()
