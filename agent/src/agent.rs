@@ -240,6 +240,7 @@ pub async fn run_agent(
         plan: None,
         expect: None,
         planning: false,
+        queued_round: None,
         lost_holds: 0,
         unplaced: std::collections::BTreeMap::new(),
         pending: None,
@@ -309,6 +310,10 @@ enum JobDone {
     },
 }
 
+/// A completed negotiation round waiting for the planner: session, what was heard, the
+/// members in priority order, the round.
+type QueuedRound = (Option<SessionId>, Vec<HeardUtterance>, Vec<String>, u32);
+
 /// The agent's state.
 struct Vehicle {
     id: AgentId,
@@ -329,6 +334,8 @@ struct Vehicle {
     expect: Option<usize>,
     /// A CaPE round is being computed.
     planning: bool,
+    /// A negotiation round that completed while another was planning: it runs next.
+    queued_round: Option<QueuedRound>,
     /// Consecutive steps the guard held the vehicle for a lost peer's last pose.
     lost_holds: u32,
     /// Peers whose liveliness token is known but whose pose is not, with the step their
@@ -492,6 +499,7 @@ impl Vehicle {
                 step,
             } => {
                 self.planning = false;
+                let queued = self.queued_round.take();
                 self.report.decision_ms.push(plan.latency_ms);
                 let decision = self.decision(&plan, session, heard, step);
                 tracing::info!(
@@ -510,6 +518,9 @@ impl Vehicle {
                 self.report.decisions.push(decision);
                 self.plan = Some((plan.timeline, 0));
                 self.expect = None;
+                if let Some((session, heard, members, round)) = queued {
+                    self.start_round(session, heard, members, round);
+                }
                 vec![]
             }
         }
@@ -670,6 +681,11 @@ impl Vehicle {
         round: u32,
     ) {
         if self.planning {
+            // One round at a time: a round that completes while the previous one is still
+            // planning runs next (the latest wins), so no completed round goes unplanned.
+            if session.is_some() {
+                self.queued_round = Some((session, heard, members, round));
+            }
             return;
         }
         self.planning = true;
