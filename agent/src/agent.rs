@@ -11,7 +11,7 @@
 //! Language steps and CaPE rounds run on blocking threads and come back as events, so the loop
 //! keeps answering the network while a slow backend thinks.
 
-use crate::body::{Body, BodyError, KinematicBody, SimBody, StepStart};
+use crate::body::{Body, BodyError, KinematicBody, SimBody, StepClock, StepStart};
 use crate::cape::{self, Languages, Method, RoundPlan, RoundSettings, Snapshot};
 use crate::guard::{self, Age};
 use crate::net::{DropCounts, Inbound, Link, NetError, INBOUND_CAPACITY};
@@ -68,6 +68,10 @@ pub struct AgentOptions {
     pub languages: Option<Languages>,
     /// Extra seed mixed into the planner's (the simulator passes the episode's).
     pub seed: u64,
+    /// For a kinematic body: step on this clock, shared with the other vehicles in the
+    /// process, instead of the body's own timer. The vehicles then decide in lockstep, as
+    /// with the simulator.
+    pub clock: Option<StepClock>,
 }
 
 /// How an agent's run ended.
@@ -156,9 +160,12 @@ const DISCOVERY_STEPS: u64 = 2;
 /// Steps a vehicle waits for the first pose of a peer whose liveliness token it has seen.
 const UNPLACED_WAIT_STEPS: u64 = 10;
 
+/// How often, in steps, a vehicle whose plan ended short of its goal plans again.
+const REPLAN_STEPS: u64 = 5;
+
 /// How long, in lockstep, the agent waits for its live peers' poses of a step before it
 /// decides without them.
-const POSE_BARRIER: Duration = Duration::from_millis(1000);
+const POSE_BARRIER: Duration = Duration::from_millis(3000);
 
 /// Runs one agent on `session` until it reaches its goal and is told to stop, leaves through
 /// the exit, the simulator's clock stops, or `shutdown` completes.
@@ -186,7 +193,7 @@ pub async fn run_agent(
         Some(l) => l,
         None => Languages::from_config(&fleet.language)?,
     };
-    let lockstep = opts.body == BodyKind::Sim;
+    let lockstep = opts.body == BodyKind::Sim || opts.clock.is_some();
     let negotiation = cape_negotiation::Config {
         trigger_radius: fleet.world.trigger_radius,
         cooldown_steps: fleet.world.cooldown_steps,
@@ -197,6 +204,13 @@ pub async fn run_agent(
             0
         } else {
             cape_negotiation::Config::default().settle_ms
+        },
+        // In lockstep every member judges the trigger on the same poses, so the expected
+        // opener opens: wait for it (a generous bound, in case it died) rather than race it.
+        open_grace_ms: if lockstep {
+            10_000
+        } else {
+            cape_negotiation::Config::default().open_grace_ms
         },
         ..cape_negotiation::Config::default()
     };
@@ -241,10 +255,13 @@ pub async fn run_agent(
         expect: None,
         planning: false,
         queued_round: None,
+        first_by_round: std::collections::HashMap::new(),
         lost_holds: 0,
         unplaced: std::collections::BTreeMap::new(),
         pending: None,
         barrier_since: None,
+        step_poses: std::collections::BTreeMap::new(),
+        deferred: vec![],
         heard_from_operator: vec![],
         jobs: jobs_tx,
         pose_seq: SeqCounter::starting_at(0),
@@ -270,7 +287,10 @@ pub async fn run_agent(
 
     let result = match opts.body {
         BodyKind::Kinematic => {
-            let body = KinematicBody::new(spec.start_pose, &fleet.vehicle, fleet.world.step_hz);
+            let body = match &opts.clock {
+                Some(clock) => KinematicBody::on_clock(spec.start_pose, &fleet.vehicle, clock),
+                None => KinematicBody::new(spec.start_pose, &fleet.vehicle, fleet.world.step_hz),
+            };
             agent.drive(body, &link, rx, jobs_rx, shutdown).await
         }
         BodyKind::Sim => match link.sim_wiring().await {
@@ -336,7 +356,11 @@ struct Vehicle {
     planning: bool,
     /// A negotiation round that completed while another was planning: it runs next.
     queued_round: Option<QueuedRound>,
-    /// Consecutive steps the guard held the vehicle for a lost peer's last pose.
+    /// For each peer this vehicle negotiated with: does it go before that peer (the latest
+    /// shared round's priority order)?
+    first_by_round: std::collections::HashMap<String, bool>,
+    /// Steps the guard held the vehicle for a lost peer's grown last pose (in all: a vehicle
+    /// edging past a dead one is held, moves, and is held again).
     lost_holds: u32,
     /// Peers whose liveliness token is known but whose pose is not, with the step their
     /// token appeared: a vehicle cannot keep clear of a peer it cannot place.
@@ -345,6 +369,11 @@ struct Vehicle {
     pending: Option<StepStart>,
     /// When the pending step started waiting for the peers' poses.
     barrier_since: Option<Instant>,
+    /// Lockstep: the poses of the step being decided that the negotiator has not seen yet,
+    /// this vehicle's own included; they go to it together at the pose barrier.
+    step_poses: std::collections::BTreeMap<AgentId, cape_protocol::Pose>,
+    /// Lockstep: speech and planning held back until the step's poses are all in.
+    deferred: Vec<Action>,
     /// Operator instructions not yet used by a round.
     heard_from_operator: Vec<Spoken>,
     jobs: mpsc::UnboundedSender<JobDone>,
@@ -426,6 +455,11 @@ impl Vehicle {
                 }
                 self.unplaced.remove(&p.id);
                 if !self.method.negotiates() {
+                    return vec![];
+                }
+                if self.lockstep {
+                    // Judged with the rest of the step's poses, at the barrier.
+                    self.step_poses.insert(p.id.clone(), p);
                     return vec![];
                 }
                 self.negotiator.on_peer_pose(&p, now)
@@ -567,6 +601,15 @@ impl Vehicle {
 
     async fn run_actions(&mut self, actions: Vec<Action>, link: &Link) {
         for action in actions {
+            // In lockstep what a member says and plans must be a function of the step's
+            // poses: wait for all of them before speaking or planning.
+            if self.lockstep
+                && matches!(action, Action::Speak(_) | Action::RoundComplete(_))
+                && !self.pending.is_none_or(|s| self.poses_in(s.step))
+            {
+                self.deferred.push(action);
+                continue;
+            }
             match action {
                 Action::Publish(msg) => {
                     if let Err(e) = link.publish_session(&msg).await {
@@ -657,6 +700,15 @@ impl Vehicle {
     fn on_round_complete(&mut self, outcome: RoundOutcome) {
         self.report.negotiations += 1;
         self.rounds = outcome.round;
+        // The round's priority order is the right of way between its members (the guard),
+        // the same on every member.
+        if let Some(my_rank) = outcome.rank_of(&self.id) {
+            for (rank, m) in outcome.priority.iter().enumerate() {
+                if *m != self.id {
+                    self.first_by_round.insert(m.to_string(), my_rank < rank);
+                }
+            }
+        }
         tracing::info!(
             session = %outcome.session,
             members = ?outcome.priority.iter().map(|m| m.as_str()).collect::<Vec<_>>(),
@@ -766,8 +818,12 @@ impl Vehicle {
             tracing::warn!(error = %e, "publishing the pose");
         }
         if self.method.negotiates() {
-            let actions = self.negotiator.on_own_pose(&msg, self.now());
-            self.run_actions(actions, link).await;
+            if self.lockstep {
+                self.step_poses.insert(self.id.clone(), msg);
+            } else {
+                let actions = self.negotiator.on_own_pose(&msg, self.now());
+                self.run_actions(actions, link).await;
+            }
         }
         self.check_arrival(&s);
         if self.done {
@@ -810,7 +866,18 @@ impl Vehicle {
         }
         // Let the negotiator see the step's poses before deciding (it may open now).
         if self.method.negotiates() {
-            let actions = self.negotiator.tick(self.now());
+            let now = self.now();
+            let mut actions = std::mem::take(&mut self.deferred);
+            if self.lockstep {
+                let mut poses = std::mem::take(&mut self.step_poses);
+                if let Some(own) = poses.remove(&self.id) {
+                    let alive = poses
+                        .values()
+                        .filter(|p| self.peers.get(p.id.as_str()).is_some_and(|t| t.alive));
+                    actions.extend(self.negotiator.on_step_poses(&own, alive, now));
+                }
+            }
+            actions.extend(self.negotiator.tick(now));
             self.run_actions(actions, link).await;
         }
         if self.busy() && self.lockstep {
@@ -848,7 +915,18 @@ impl Vehicle {
             return (hold("planning"), false, false);
         };
         let Some(next) = timeline.get(idx + 1).copied() else {
-            return (hold("at goal"), false, false);
+            let at_goal = s.pose.distance(&self.goal.pose) < 1.0;
+            if at_goal {
+                return (hold("at goal"), false, false);
+            }
+            // The plan ran out short of the goal (no path was found, or the plan stayed
+            // put): look again now and then, as the others move.
+            if s.step % REPLAN_STEPS == 0 {
+                tracing::info!(id = %self.id, step = s.step, "short of the goal; planning again");
+                let members = vec![self.id.to_string()];
+                self.start_round(None, vec![], members, self.rounds);
+            }
+            return (hold("no way to the goal yet"), false, false);
         };
         // The first steps, and while an announced peer has no pose yet: discovery. Bounded,
         // so a token without poses (a foreign node) cannot stop the fleet.
@@ -874,17 +952,12 @@ impl Vehicle {
         // has held this vehicle for max_hold_steps, it is taken where it was last seen, so
         // a vehicle never waits forever for a peer that is gone (§7.9).
         let trust_lost = self.lost_holds >= self.fleet.world.max_hold_steps;
-        let lookahead = if lockstep { 1 } else { 2 };
-        let verdict = guard::check_step(
-            &self.fleet.vehicle,
-            &s.pose,
-            &next,
-            &self.peers,
-            lookahead,
-            |p| {
-                if !p.alive && trust_lost {
-                    return Age::Steps(1);
-                }
+        let me_moving = guard::in_motion(self.history.iter());
+        let me = self.id.as_str();
+        let verdict = guard::check_step(&self.fleet.vehicle, &s.pose, &next, &self.peers, |id, p| {
+            let age = if !p.alive && trust_lost {
+                Age::Steps(1)
+            } else {
                 match (lockstep, p.step) {
                     (true, Some(ps)) => Age::Steps(my_step.saturating_sub(ps) + 1),
                     _ => Age::Millis {
@@ -892,12 +965,26 @@ impl Vehicle {
                         step_ms,
                     },
                 }
-            },
-        );
+            };
+            // A lost peer is not going anywhere of its own accord: it is where it was.
+            let mine = !p.alive
+                || guard::right_of_way(
+                    me_moving,
+                    guard::in_motion(p.history.iter()),
+                    self.first_by_round.get(id).copied(),
+                    me,
+                    id,
+                );
+            let rule = if mine {
+                guard::PeerRule::Stays
+            } else {
+                guard::PeerRule::Roams
+            };
+            (age, rule)
+        });
         match verdict {
             Ok(()) => {
                 self.expect = Some(target);
-                self.lost_holds = 0;
                 (
                     Motion::Waypoint {
                         x: next.x,
@@ -944,7 +1031,8 @@ impl Vehicle {
             };
             tracing::info!(id = %self.id, step = s.step, outcome = ?self.report.outcome, "goal reached");
         }
-        if reached && self.exits && !self.lockstep {
+        // (A simulated vehicle leaves when the simulator says it has: it reports Exited.)
+        if reached && self.exits && s.status.is_none() {
             self.done = true;
         }
     }

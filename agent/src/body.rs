@@ -2,14 +2,17 @@
 //! each step and carries out the step's motion.
 //!
 //! - [`KinematicBody`]: the agent integrates its own motion at `step_hz` (demos and tests
-//!   without a simulator).
+//!   without a simulator), or on a [`StepClock`] shared by every body in the process, which
+//!   steps them together (lockstep without a simulator: tests and in-process demos).
 //! - [`SimBody`]: the simulator's `sim/<id>` keys (lockstep or real time, the simulator's
 //!   clock).
 
 use cape_planner::geom::{Pose, VehicleParams};
 use cape_protocol::Motion;
+use std::collections::BTreeSet;
+use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, watch};
 
 /// The start of one execution step, as the body reports it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -58,7 +61,180 @@ pub struct KinematicBody {
     target: Option<Pose>,
     step: u64,
     max_step: f64,
-    interval: tokio::time::Interval,
+    ticks: Ticks,
+}
+
+/// What starts a kinematic body's steps.
+#[derive(Debug)]
+enum Ticks {
+    /// Its own timer.
+    Timer(tokio::time::Interval),
+    /// A clock shared with other bodies.
+    Shared(ClockSeat),
+}
+
+/// A step clock shared by kinematic bodies in one process: step k + 1 starts once every
+/// body on the clock has been commanded for step k, or when `deadline` has passed since step
+/// k started (so a wedged agent cannot stop the others). The vehicles step together, as in
+/// the simulator's lockstep, and no outcome depends on how fast the machine is.
+#[derive(Debug, Clone)]
+pub struct StepClock {
+    shared: Arc<ClockShared>,
+}
+
+#[derive(Debug)]
+struct ClockShared {
+    state: Mutex<ClockState>,
+    step: watch::Sender<u64>,
+}
+
+#[derive(Debug, Default)]
+struct ClockState {
+    /// The current step.
+    step: u64,
+    /// Seats on the clock (one per body).
+    seats: BTreeSet<u64>,
+    /// Seats commanded for the current step.
+    done: BTreeSet<u64>,
+    next_seat: u64,
+    /// While paused the clock stays at its step.
+    paused: bool,
+}
+
+impl StepClock {
+    /// A clock at step 1. Must be called within a Tokio runtime: a task advances the clock
+    /// past a step whose bodies are not all commanded by `deadline`; it ends with the last
+    /// handle to the clock.
+    pub fn start(deadline: Duration) -> StepClock {
+        let (tx, _) = watch::channel(1);
+        let shared = Arc::new(ClockShared {
+            state: Mutex::new(ClockState {
+                step: 1,
+                ..ClockState::default()
+            }),
+            step: tx,
+        });
+        let weak = Arc::downgrade(&shared);
+        let mut steps = shared.step.subscribe();
+        tokio::spawn(async move {
+            loop {
+                let seen = *steps.borrow_and_update();
+                match tokio::time::timeout(deadline, steps.changed()).await {
+                    Ok(Ok(())) => continue,
+                    Ok(Err(_)) => return,
+                    Err(_) => {
+                        let Some(shared) = weak.upgrade() else { return };
+                        let mut st = shared.lock();
+                        if st.step == seen && !st.paused {
+                            tracing::warn!(step = seen, ?deadline, "step clock: a body missed the deadline; stepping on");
+                            shared.advance(&mut st);
+                        }
+                    }
+                }
+            }
+        });
+        StepClock { shared }
+    }
+
+    /// The current step.
+    pub fn step(&self) -> u64 {
+        self.shared.lock().step
+    }
+
+    /// How many bodies are on the clock.
+    pub fn bodies(&self) -> usize {
+        self.shared.lock().seats.len()
+    }
+
+    /// Keeps the clock at its step (bodies may join, and be commanded, but step 2 does not
+    /// start) until [`resume`](Self::resume): a fleet starts together.
+    pub fn pause(&self) {
+        self.shared.lock().paused = true;
+    }
+
+    /// Lets the clock go on.
+    pub fn resume(&self) {
+        let mut st = self.shared.lock();
+        st.paused = false;
+        self.shared.advance_if_all_done(&mut st);
+    }
+
+    fn seat(&self) -> ClockSeat {
+        let mut st = self.shared.lock();
+        let id = st.next_seat;
+        st.next_seat += 1;
+        st.seats.insert(id);
+        ClockSeat {
+            id,
+            clock: self.clone(),
+            steps: self.shared.step.subscribe(),
+            last: 0,
+        }
+    }
+}
+
+impl ClockShared {
+    fn lock(&self) -> std::sync::MutexGuard<'_, ClockState> {
+        // The state is a few sets: a panic elsewhere cannot leave it half-updated.
+        self.state.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    fn advance(&self, st: &mut ClockState) {
+        st.step += 1;
+        st.done.clear();
+        self.step.send_replace(st.step);
+    }
+
+    /// Advances if every seat has been commanded (and there is a seat at all).
+    fn advance_if_all_done(&self, st: &mut ClockState) {
+        if !st.paused && !st.seats.is_empty() && st.seats.is_subset(&st.done) {
+            self.advance(st);
+        }
+    }
+}
+
+/// One body's place on a [`StepClock`]; leaving (drop) frees the others from waiting for it.
+#[derive(Debug)]
+struct ClockSeat {
+    id: u64,
+    clock: StepClock,
+    steps: watch::Receiver<u64>,
+    /// The last step handed to the body.
+    last: u64,
+}
+
+impl ClockSeat {
+    async fn next(&mut self) -> Result<u64, BodyError> {
+        loop {
+            let now = *self.steps.borrow_and_update();
+            if now > self.last {
+                self.last = now;
+                return Ok(now);
+            }
+            if self.steps.changed().await.is_err() {
+                return Err(BodyError::ClockStopped);
+            }
+        }
+    }
+
+    fn commanded(&self, step: u64) {
+        let shared = &self.clock.shared;
+        let mut st = shared.lock();
+        if st.step == step {
+            st.done.insert(self.id);
+            shared.advance_if_all_done(&mut st);
+        }
+    }
+}
+
+impl Drop for ClockSeat {
+    fn drop(&mut self) {
+        let shared = &self.clock.shared;
+        let mut st = shared.lock();
+        st.seats.remove(&self.id);
+        st.done.remove(&self.id);
+        shared.advance_if_all_done(&mut st);
+    }
 }
 
 impl KinematicBody {
@@ -72,7 +248,18 @@ impl KinematicBody {
             target: None,
             step: 0,
             max_step: vehicle.max_step,
-            interval,
+            ticks: Ticks::Timer(interval),
+        }
+    }
+
+    /// A body at `start` that steps on `clock`, with every other body on it.
+    pub fn on_clock(start: Pose, vehicle: &VehicleParams, clock: &StepClock) -> Self {
+        KinematicBody {
+            pose: start,
+            target: None,
+            step: 0,
+            max_step: vehicle.max_step,
+            ticks: Ticks::Shared(clock.seat()),
         }
     }
 
@@ -84,11 +271,17 @@ impl KinematicBody {
 
 impl Body for KinematicBody {
     async fn next_step(&mut self) -> Result<StepStart, BodyError> {
-        self.interval.tick().await;
+        let step = match &mut self.ticks {
+            Ticks::Timer(interval) => {
+                interval.tick().await;
+                self.step + 1
+            }
+            Ticks::Shared(seat) => seat.next().await?,
+        };
         if let Some(t) = self.target.take() {
             self.pose = t;
         }
-        self.step += 1;
+        self.step = step;
         Ok(StepStart {
             step: self.step,
             pose: self.pose,
@@ -96,11 +289,21 @@ impl Body for KinematicBody {
         })
     }
 
-    async fn command(&mut self, _step: u64, motion: &Motion) -> Result<(), BodyError> {
+    async fn command(&mut self, step: u64, motion: &Motion) -> Result<(), BodyError> {
+        self.set_target(motion);
+        if let Ticks::Shared(seat) = &self.ticks {
+            seat.commanded(step);
+        }
+        Ok(())
+    }
+}
+
+impl KinematicBody {
+    fn set_target(&mut self, motion: &Motion) {
         if let Motion::Waypoint { x, y, theta } = motion {
             let target = Pose::new(*x, *y, *theta);
             if !target.is_finite() {
-                return Ok(());
+                return;
             }
             let d = self.pose.distance(&target);
             // A body cannot jump: a longer command moves max_step towards the target.
@@ -115,7 +318,6 @@ impl Body for KinematicBody {
                 )
             });
         }
-        Ok(())
     }
 }
 

@@ -1,16 +1,27 @@
 //! The runtime guard (§7.10): under every program, the agent never executes a step whose
 //! swept footprint comes within `separation` of a peer, whatever the plan said.
 //!
-//! A peer is where it was last seen, moving on as it last moved (one step of constant-velocity
-//! extrapolation, so two vehicles driving at each other both see the closing speed), and
-//! grown by how far it could have gone unseen since that pose was taken (nothing in lockstep
-//! with fresh poses). A step is blocked when it ends closer than `separation` to a peer and
-//! closer than the vehicle already is: moving away from a peer is always allowed, so the
-//! guard can never freeze a vehicle that is already too close.
+//! Every vehicle decides its step at the same time as its peers, from the same poses, so a
+//! check against where a peer *is* cannot be enough: two vehicles that each keep clear of
+//! the other's pose can still meet in the middle. The guard therefore gives every pair a
+//! right of way that both sides derive alike ([`PeerRule`]):
+//!
+//! - a peer with the right of way over me is taken as able to go anywhere it can reach this
+//!   step (any heading, up to `max_step` away): my step must keep `separation` from all of
+//!   that, or I hold;
+//! - a peer I have the right of way over is taken where it is: it keeps clear of me, or
+//!   stays.
+//!
+//! Whatever the pair does, then, it keeps apart: the one without the right of way either
+//! stays (and the other checked against exactly that pose) or moved clear of every place the
+//! other could be. Both grow by how far the peer could have gone unseen since its pose was
+//! taken (nothing in lockstep with fresh poses). A step that does not bring the vehicle
+//! closer to a peer is always allowed, so the guard can never freeze a vehicle that is
+//! already too close.
 
 use crate::peers::{PeerState, PeerTable};
 use cape_planner::collision::{footprint_gap, step_separation, SEPARATION_TOLERANCE};
-use cape_planner::geom::{Pose, VehicleParams};
+use cape_planner::geom::{Footprint, Pose, VehicleParams};
 
 /// At most this many steps' worth of unseen motion grow a stale peer, so a peer that went
 /// silent long ago does not swell to fill the map (its neighbours still keep clear of it).
@@ -30,6 +41,15 @@ pub enum Age {
     },
 }
 
+/// How the guard takes one peer this step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PeerRule {
+    /// I have the right of way: the peer is where it is.
+    Stays,
+    /// The peer has the right of way: it may be anywhere it can reach in one step.
+    Roams,
+}
+
 /// Why the guard holds the vehicle.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Blocked {
@@ -39,51 +59,65 @@ pub struct Blocked {
     pub gap: f64,
     /// The gap required.
     pub separation: f64,
+    /// How the peer was taken.
+    pub rule: PeerRule,
 }
 
 impl std::fmt::Display for Blocked {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let how = match self.rule {
+            PeerRule::Stays => "",
+            PeerRule::Roams => ", which has the right of way",
+        };
         write!(
             f,
-            "runtime guard: the step would leave {:.0} to {} (separation {:.0})",
+            "runtime guard: the step would leave {:.0} to {}{how} (separation {:.0})",
             self.gap, self.peer, self.separation
         )
     }
 }
 
-/// Checks my step `from → to` against every known peer. `age_of` says how old each peer's
-/// pose is.
-///
-/// `lookahead` is how many steps of the peer's last velocity its footprint is swept over:
-/// 1 in lockstep (every vehicle moves through the same step), 2 when vehicles step on their
-/// own clocks, since a peer may be anywhere in its current step as well as the next.
+/// A footprint small enough to stand for a point (the centre of a roaming peer).
+const POINT: Footprint = Footprint {
+    length: 1e-6,
+    width: 1e-6,
+};
+
+/// Checks my step `from → to` against every known peer. `rule_of` says how old each
+/// peer's pose is and how to take it.
 pub fn check_step(
     vehicle: &VehicleParams,
     from: &Pose,
     to: &Pose,
     peers: &PeerTable,
-    lookahead: u32,
-    age_of: impl Fn(&PeerState) -> Age,
+    rule_of: impl Fn(&str, &PeerState) -> (Age, PeerRule),
 ) -> Result<(), Blocked> {
     let fp = &vehicle.footprint;
+    // A roaming peer's footprint lies, at every moment of the step, within this distance
+    // of its centre at the start of the step: any heading, up to max_step away.
+    let reach = 0.5 * fp.length.hypot(fp.width) + vehicle.max_step;
     let mut worst: Option<Blocked> = None;
     for (id, peer) in peers.iter() {
-        let grow = stale_growth(vehicle, age_of(peer));
-        let ahead = extrapolate(vehicle, peer, f64::from(lookahead.max(1)));
-        // The peer may keep going or stop: the step must be safe against both.
-        let gap = step_separation(fp, from, to, fp, &peer.pose, &ahead)
-            .min(step_separation(fp, from, to, fp, &peer.pose, &peer.pose))
-            - grow;
+        let (age, rule) = rule_of(id.as_str(), peer);
+        let grow = stale_growth(vehicle, age)
+            + match rule {
+                PeerRule::Stays => 0.0,
+                PeerRule::Roams => reach,
+            };
+        let (shape, at) = match rule {
+            PeerRule::Stays => (fp, &peer.pose),
+            PeerRule::Roams => (&POINT, &peer.pose),
+        };
+        let gap = step_separation(fp, from, to, shape, at, at) - grow;
         if gap >= vehicle.separation {
             continue;
         }
-        let now_gap = footprint_gap(fp, from, fp, &peer.pose) - grow;
-        let end_gap = footprint_gap(fp, to, fp, &peer.pose) - grow;
+        let now_gap = footprint_gap(fp, from, shape, at) - grow;
+        let end_gap = footprint_gap(fp, to, shape, at) - grow;
         // (step_separation may read up to its tolerance low; do not call that closer.) In
         // contact already, only a step that ends further apart is a way out, never one
-        // that drives on through the peer.
-        // Judged on the exact end gap, so the swept bound's tolerance cannot let a vehicle
-        // creep closer half a unit at a time.
+        // that drives on through the peer. Judged on the exact end gap, so the swept
+        // bound's tolerance cannot let a vehicle creep closer half a unit at a time.
         let not_closer =
             end_gap >= now_gap - 1e-9 && gap >= now_gap.min(end_gap) - SEPARATION_TOLERANCE - 1e-6;
         let way_out = if now_gap > 0.0 {
@@ -99,6 +133,7 @@ pub fn check_step(
                 peer: id.to_string(),
                 gap,
                 separation: vehicle.separation,
+                rule,
             });
         }
     }
@@ -108,17 +143,34 @@ pub fn check_step(
     }
 }
 
-/// Where the peer is after `steps` more steps at its last observed velocity (a jump longer
-/// than `max_step` is not believed and the peer is taken to stay).
-fn extrapolate(vehicle: &VehicleParams, peer: &PeerState, steps: f64) -> Pose {
-    match peer.previous {
-        Some(prev) if prev.distance(&peer.pose) <= vehicle.max_step * 1.05 => Pose::new(
-            peer.pose.x + (peer.pose.x - prev.x) * steps,
-            peer.pose.y + (peer.pose.y - prev.y) * steps,
-            peer.pose.theta,
-        ),
-        _ => peer.pose,
+/// Steps without a move after which a vehicle counts as standing (see [`right_of_way`]).
+pub const STANDING_STEPS: usize = 3;
+
+/// Has the vehicle whose recent poses are `history` (oldest first, the latest last) moved
+/// within the last [`STANDING_STEPS`] steps?
+pub fn in_motion<'a>(history: impl DoubleEndedIterator<Item = &'a Pose>) -> bool {
+    let recent: Vec<&Pose> = history.rev().take(STANDING_STEPS + 1).collect();
+    recent
+        .windows(2)
+        .any(|w| w[0].distance(w[1]) > 1e-6 || (w[0].theta - w[1].theta).abs() > 1e-6)
+}
+
+/// Does `a` have the right of way over `b`? Identical on both sides, as long as they see the
+/// same poses and share the negotiated order: a vehicle in motion goes before one standing
+/// (a parked car never blocks traffic, and one pulling out waits for a gap); otherwise the
+/// earlier of the two in the priority order of their latest negotiation round
+/// (`a_first_by_round`), or, if they never negotiated, the smaller id.
+pub fn right_of_way(
+    a_moving: bool,
+    b_moving: bool,
+    a_first_by_round: Option<bool>,
+    a: &str,
+    b: &str,
+) -> bool {
+    if a_moving != b_moving {
+        return a_moving;
     }
+    a_first_by_round.unwrap_or(a < b)
 }
 
 /// How far a peer could have moved unseen, map units.
@@ -126,9 +178,10 @@ fn stale_growth(vehicle: &VehicleParams, age: Age) -> f64 {
     let steps = match age {
         // A pose from the step before mine is fresh: it is the latest there can be.
         Age::Steps(n) => n.saturating_sub(1) as f64,
+        // On its own clock a peer may be anywhere in its current step as well.
         Age::Millis { elapsed, step_ms } => {
             let step_ms = step_ms.max(1);
-            (elapsed.saturating_sub(step_ms)) as f64 / step_ms as f64
+            elapsed as f64 / step_ms as f64
         }
     };
     steps.min(MAX_STALE_STEPS) * vehicle.max_step
@@ -138,6 +191,7 @@ fn stale_growth(vehicle: &VehicleParams, age: Age) -> f64 {
 mod tests {
     use super::*;
     use cape_protocol::AgentId;
+    use proptest::prelude::*;
 
     fn table(poses: &[(&str, [f64; 3])]) -> PeerTable {
         let mut t = PeerTable::new();
@@ -155,6 +209,10 @@ mod tests {
         t
     }
 
+    fn fresh(rule: PeerRule) -> impl Fn(&str, &PeerState) -> (Age, PeerRule) {
+        move |_, _| (Age::Steps(1), rule)
+    }
+
     #[test]
     fn blocks_a_step_into_a_peer() {
         let v = VehicleParams::default();
@@ -162,45 +220,39 @@ mod tests {
         let peers = table(&[("car_2", [1000.0, 500.0, 0.0])]);
         let from = Pose::new(400.0, 500.0, 0.0);
         let to = Pose::new(500.0, 500.0, 0.0);
-        let b = check_step(&v, &from, &to, &peers, 1, |_| Age::Steps(1)).unwrap_err();
+        let b = check_step(&v, &from, &to, &peers, fresh(PeerRule::Stays)).unwrap_err();
         assert_eq!(b.peer, "car_2");
         assert!(b.gap < 60.0);
         // Backing away is allowed even though it is still close.
         let back = Pose::new(350.0, 500.0, 0.0);
-        assert!(check_step(&v, &to, &back, &peers, 1, |_| Age::Steps(1)).is_ok());
+        assert!(check_step(&v, &to, &back, &peers, fresh(PeerRule::Stays)).is_ok());
     }
 
     #[test]
-    fn sees_a_peer_coming_head_on() {
+    fn keeps_clear_of_where_a_peer_with_the_right_of_way_can_go() {
         let v = VehicleParams::default();
-        // Gap now 210; both move 150 towards each other: the static check alone would pass.
-        let mut peers = PeerTable::new();
-        let id = AgentId::new("car_2").unwrap();
-        peers
-            .on_pose(
-                &cape_protocol::Pose::new(id.clone(), 1, 810.0, 500.0, 180.0).at_step(1),
-                0,
-            )
-            .unwrap();
-        peers
-            .on_pose(
-                &cape_protocol::Pose::new(id, 2, 660.0, 500.0, 180.0).at_step(2),
-                0,
-            )
-            .unwrap();
+        // Gap 310 between the footprints, head-on: the step leaves 160 to the peer where it
+        // is, but the peer may come 150 closer and turn.
+        let peers = table(&[("car_2", [760.0, 500.0, 180.0])]);
         let from = Pose::new(0.0, 500.0, 0.0);
         let to = Pose::new(150.0, 500.0, 0.0);
-        assert!(check_step(&v, &from, &to, &peers, 1, |_| Age::Steps(1)).is_err());
+        assert!(check_step(&v, &from, &to, &peers, fresh(PeerRule::Stays)).is_ok());
+        let b = check_step(&v, &from, &to, &peers, fresh(PeerRule::Roams)).unwrap_err();
+        assert_eq!(b.rule, PeerRule::Roams);
+        assert!(b.to_string().contains("right of way"), "{b}");
+        // Backing off is always allowed.
+        let back = Pose::new(-150.0, 500.0, 0.0);
+        assert!(check_step(&v, &from, &back, &peers, fresh(PeerRule::Roams)).is_ok());
     }
 
     #[test]
-    fn passing_side_by_side_is_allowed() {
+    fn passing_side_by_side_is_allowed_for_the_one_with_the_right_of_way() {
         let v = VehicleParams::default();
         // Lateral gap 170 between footprints, moving in parallel.
         let peers = table(&[("car_2", [600.0, 870.0, 180.0])]);
         let from = Pose::new(0.0, 500.0, 0.0);
         let to = Pose::new(150.0, 500.0, 0.0);
-        assert!(check_step(&v, &from, &to, &peers, 1, |_| Age::Steps(1)).is_ok());
+        assert!(check_step(&v, &from, &to, &peers, fresh(PeerRule::Stays)).is_ok());
     }
 
     #[test]
@@ -210,7 +262,68 @@ mod tests {
         let from = Pose::new(100.0, 500.0, 0.0);
         let to = Pose::new(200.0, 500.0, 0.0);
         // Fresh: gap 250 after the step, fine. Three steps old: grown by 300, blocked.
-        assert!(check_step(&v, &from, &to, &peers, 1, |_| Age::Steps(1)).is_ok());
-        assert!(check_step(&v, &from, &to, &peers, 1, |_| Age::Steps(4)).is_err());
+        assert!(check_step(&v, &from, &to, &peers, fresh(PeerRule::Stays)).is_ok());
+        assert!(check_step(&v, &from, &to, &peers, |_, _| (Age::Steps(4), PeerRule::Stays)).is_err());
+    }
+
+    #[test]
+    fn standing_and_moving() {
+        let p = |x: f64| Pose::new(x, 0.0, 0.0);
+        assert!(in_motion([p(0.0), p(0.0), p(10.0)].iter()));
+        assert!(in_motion([p(10.0), p(0.0), p(0.0), p(0.0)].iter()));
+        assert!(!in_motion([p(10.0), p(0.0), p(0.0), p(0.0), p(0.0)].iter()));
+        assert!(!in_motion([p(0.0)].iter()));
+        // A turn in place is motion.
+        assert!(in_motion([p(0.0), Pose::new(0.0, 0.0, 90.0)].iter()));
+        // Movers go first; then the round's order; then the smaller id.
+        assert!(right_of_way(true, false, Some(false), "car_2", "car_1"));
+        assert!(!right_of_way(false, true, Some(true), "car_1", "car_2"));
+        assert!(right_of_way(true, true, Some(true), "car_2", "car_1"));
+        assert!(right_of_way(false, false, None, "car_1", "car_2"));
+        assert!(!right_of_way(false, false, None, "car_2", "car_1"));
+    }
+
+    /// A step from `p` of up to `max_step`, with any turn.
+    fn step_from(p: Pose, (dx, dy, dtheta): (f64, f64, f64), max_step: f64) -> Pose {
+        let d = dx.hypot(dy);
+        let f = if d > max_step { max_step / d } else { 1.0 };
+        Pose::new(p.x + dx * f, p.y + dy * f, p.theta + dtheta)
+    }
+
+    proptest! {
+        /// Whatever the two do, a pair whose steps both pass the guard (the one with the
+        /// right of way taking the other where it is, the other keeping clear of everywhere
+        /// it can go) keeps its separation through the step, from a start that the guard
+        /// already called clear.
+        #[test]
+        fn a_pair_that_both_pass_keeps_apart(
+            a in (0.0..1000.0f64, 0.0..1000.0f64, -179.0..180.0f64),
+            b in (0.0..1000.0f64, 0.0..1000.0f64, -179.0..180.0f64),
+            da in (-200.0..200.0f64, -200.0..200.0f64, -120.0..120.0f64),
+            db in (-200.0..200.0f64, -200.0..200.0f64, -120.0..120.0f64),
+            b_holds in any::<bool>(),
+        ) {
+            let v = VehicleParams::default();
+            let (a0, b0) = (Pose::new(a.0, a.1, a.2), Pose::new(b.0, b.1, b.2));
+            let a1 = step_from(a0, da, v.max_step);
+            let b1 = if b_holds { b0 } else { step_from(b0, db, v.max_step) };
+            let seen_by_a = table(&[("b", [b0.x, b0.y, b0.theta])]);
+            let seen_by_b = table(&[("a", [a0.x, a0.y, a0.theta])]);
+            // A has the right of way.
+            let fp = &v.footprint;
+            let start_clear = footprint_gap(fp, &a0, fp, &b0) >= v.separation
+                && footprint_gap(fp, &b0, &POINT, &a0)
+                    - (0.5 * fp.length.hypot(fp.width) + v.max_step) >= v.separation;
+            prop_assume!(start_clear);
+            let a_ok = check_step(&v, &a0, &a1, &seen_by_a, fresh(PeerRule::Stays)).is_ok();
+            let b_ok = b_holds
+                || check_step(&v, &b0, &b1, &seen_by_b, fresh(PeerRule::Roams)).is_ok();
+            prop_assume!(a_ok && b_ok);
+            let gap = step_separation(fp, &a0, &a1, fp, &b0, &b1);
+            prop_assert!(
+                gap >= v.separation - 2.0 * SEPARATION_TOLERANCE - 1e-6,
+                "gap {gap} between {a0:?}→{a1:?} and {b0:?}→{b1:?}"
+            );
+        }
     }
 }

@@ -238,6 +238,26 @@ impl Negotiator {
         self.poll(now)
     }
 
+    /// A whole execution step's poses at once, this agent's own and its peers' (lockstep):
+    /// the trigger is judged once, on all of them, so when a session opens and who is in it
+    /// depends on the step and not on the order the poses arrived in.
+    pub fn on_step_poses<'a>(
+        &mut self,
+        own: &Pose,
+        peers: impl IntoIterator<Item = &'a Pose>,
+        now: Millis,
+    ) -> Vec<Action> {
+        let now = self.clock(now);
+        self.own = Some(own.clone());
+        for p in peers {
+            if p.id != self.me {
+                self.lost.remove(&p.id);
+                self.peers.insert(p.id.clone(), p.clone());
+            }
+        }
+        self.poll(now)
+    }
+
     /// A peer's liveliness token went away: forget its pose and skip its turns.
     pub fn on_peer_lost(&mut self, peer: &AgentId, now: Millis) -> Vec<Action> {
         let now = self.clock(now);

@@ -300,3 +300,35 @@ fn the_core_is_sans_io() {
         assert!(!manifest.contains(banned), "Cargo.toml depends on {banned}");
     }
 }
+
+#[test]
+fn a_steps_poses_at_once_open_one_session_with_the_whole_group() {
+    // car_1 at 0; at step 5 car_2 comes within 700 and car_3 within 700 of car_2. Fed one
+    // by one, car_1 would judge the trigger on a half-updated view; fed at once, the group
+    // is the step's.
+    let cfg = Config {
+        settle_ms: 0,
+        ..Config::default()
+    };
+    let mut n = Negotiator::new(id("car_1"), cfg).unwrap();
+    let far = n.on_step_poses(
+        &pose(&id("car_1"), 0.0, 4),
+        [&pose(&id("car_2"), 900.0, 4), &pose(&id("car_3"), 1600.0, 4)],
+        Millis(0),
+    );
+    assert!(far.is_empty(), "{far:?}");
+    let acts = n.on_step_poses(
+        &pose(&id("car_1"), 0.0, 5),
+        [&pose(&id("car_2"), 600.0, 5), &pose(&id("car_3"), 1200.0, 5)],
+        Millis(10),
+    );
+    let open = acts
+        .iter()
+        .find_map(|a| match a {
+            Action::Publish(SessionMsg::Open(o)) => Some(o.clone()),
+            _ => None,
+        })
+        .expect("car_1, the smaller id of the trigger pair, opens");
+    assert_eq!(open.members, vec![id("car_1"), id("car_2"), id("car_3")]);
+    assert_eq!(open.step, Some(5));
+}

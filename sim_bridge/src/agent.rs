@@ -32,6 +32,7 @@ impl AgentRunner for CapeAgentRunner {
             method: self.method,
             languages: None,
             seed,
+            clock: None,
         };
         Box::pin(async move {
             run_agent(opts, session, shutdown.wait())

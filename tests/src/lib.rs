@@ -3,6 +3,7 @@
 //! the others connect to, timeouts on every await, and an observer that records what the
 //! fleet publishes so tests can assert on it.
 
+use cape_agent::body::StepClock;
 use cape_agent::{run_agent, AgentOptions, AgentReport, BodyKind, Method};
 use cape_planner::collision::footprint_gap;
 use cape_planner::fleet::Fleet;
@@ -253,7 +254,9 @@ impl Observer {
 static ONE_FLEET_AT_A_TIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 /// A fleet of in-process agents with kinematic bodies, each on its own Zenoh session, all
-/// connected to one hub, plus an observer on the hub.
+/// connected to one hub, plus an observer on the hub. The bodies step on one test clock
+/// ([`StepClock`]): a step ends when every vehicle has been commanded, so what the vehicles
+/// do does not depend on how fast or loaded the machine is.
 pub struct InProcessFleet {
     _turn: tokio::sync::MutexGuard<'static, ()>,
     /// The fleet.
@@ -265,15 +268,40 @@ pub struct InProcessFleet {
     /// The hub's endpoints.
     pub endpoints: Vec<String>,
     stop: tokio::sync::watch::Sender<bool>,
+    clock: StepClock,
     agents: Vec<(
         String,
         tokio::task::JoinHandle<Result<AgentReport, cape_agent::AgentError>>,
     )>,
 }
 
+/// How long the test clock waits for a vehicle's command before stepping on without it:
+/// far longer than any step takes, even on a loaded machine (a negotiation round happens
+/// within one step).
+pub const TEST_STEP_DEADLINE: Duration = Duration::from_secs(30);
+
 impl InProcessFleet {
+    /// The test clock's current step.
+    pub fn step(&self) -> u64 {
+        self.clock.step()
+    }
+
     /// Starts every agent of `fleet` listed in `ids` (all when empty).
     pub async fn start(fleet: Fleet, ids: &[&str], method: Method) -> InProcessFleet {
+        let run = Self::start_paused(fleet, ids, method).await;
+        run.go().await;
+        run
+    }
+
+    /// Lets the test clock go on past step 1, a moment after the last Zenoh declarations.
+    pub async fn go(&self) {
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        self.clock.resume();
+    }
+
+    /// Like [`start`](Self::start), but the clock stays at step 1 until [`go`](Self::go):
+    /// for tests that set up other publishers first.
+    pub async fn start_paused(fleet: Fleet, ids: &[&str], method: Method) -> InProcessFleet {
         init_logging();
         let turn = ONE_FLEET_AT_A_TIME.lock().await;
         let fleet = Arc::new(fleet);
@@ -301,6 +329,7 @@ impl InProcessFleet {
             hub,
             endpoints,
             stop,
+            clock: StepClock::start(TEST_STEP_DEADLINE),
             agents: vec![],
         };
         let all: Vec<String> = fleet.agents.iter().map(|a| a.id.clone()).collect();
@@ -309,9 +338,18 @@ impl InProcessFleet {
         } else {
             ids.iter().map(|s| s.to_string()).collect()
         };
-        for id in chosen {
-            this.spawn(&id, method).await;
+        // The fleet starts together: the clock waits at step 1 until every vehicle is on
+        // it (and a moment more, in go, for the Zenoh declarations to meet).
+        this.clock.pause();
+        for id in &chosen {
+            this.spawn(id, method).await;
         }
+        within("every vehicle on the test clock", async {
+            while this.clock.bodies() < chosen.len() {
+                tokio::time::sleep(Duration::from_millis(10)).await;
+            }
+        })
+        .await;
         this
     }
 
@@ -325,6 +363,7 @@ impl InProcessFleet {
             method,
             languages: None,
             seed: 0,
+            clock: Some(self.clock.clone()),
         };
         let mut stop = self.stop.subscribe();
         let handle = tokio::spawn(run_agent(opts, session, async move {

@@ -90,7 +90,6 @@ fn min_gap(seen: &Seen) -> f64 {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-#[ignore = "live-mode safety is not there yet: vehicles on unsynchronised kinematic clocks were seen touching (issue 3 stays open); run with --ignored"]
 async fn head_on_in_an_aisle() {
     let f = fleet("parking_lot_2car.toml", None);
     let separation = f.vehicle.separation;
@@ -118,7 +117,6 @@ async fn head_on_in_an_aisle() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-#[ignore = "live-mode safety is not there yet: vehicles on unsynchronised kinematic clocks were seen touching (issue 3 stays open); run with --ignored"]
 async fn crossing_at_an_aisle_end() {
     // car_1 drives east along the north aisle to the exit side; car_2 comes up the east
     // cross aisle towards spot 4: their routes cross where the aisles meet.
@@ -141,7 +139,6 @@ async fn crossing_at_an_aisle_end() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-#[ignore = "live-mode safety is not there yet: vehicles on unsynchronised kinematic clocks were seen touching (issue 3 stays open); run with --ignored"]
 async fn three_cars() {
     let f = fleet("parking_lot_3car.toml", None);
     let run = InProcessFleet::start(f, &[], Method::Cape).await;
@@ -180,7 +177,7 @@ async fn a_peer_killed_mid_session() {
 async fn a_peer_that_never_answers() {
     let f = fleet("parking_lot_2car.toml", None);
     let fleet_name = f.name.clone();
-    let run = InProcessFleet::start(f, &["car_1"], Method::Cape).await;
+    let run = InProcessFleet::start_paused(f, &["car_1"], Method::Cape).await;
     // A silent car_2: alive and announcing a pose near car_1's route, never speaking.
     let mute = cape_tests::open_peer(&run.endpoints).await;
     let fid = cape_protocol::FleetId::new(&fleet_name).expect("fleet");
@@ -208,6 +205,7 @@ async fn a_peer_that_never_answers() {
             }
         }
     });
+    run.go().await;
     run.wait_for_goals(&["car_1"], EPISODE).await;
     let sessions = run.observer.with(opens);
     let _ = stop.0.send(true);
@@ -225,7 +223,7 @@ async fn a_peer_that_never_answers() {
 async fn hostile_publishers_are_dropped_and_counted() {
     let f = fleet("parking_lot_2car.toml", None);
     let fleet_name = f.name.clone();
-    let run = InProcessFleet::start(f, &["car_1"], Method::Cape).await;
+    let run = InProcessFleet::start_paused(f, &["car_1"], Method::Cape).await;
     let foreign = cape_tests::open_peer(&run.endpoints).await;
     let key = pose_key(&fleet_name, "intruder");
     // Give the subscriptions time to meet before sending.
@@ -255,7 +253,11 @@ async fn hostile_publishers_are_dropped_and_counted() {
             .await
             .expect("put");
     }
+    run.go().await;
     run.wait_for_goals(&["car_1"], EPISODE).await;
+    // Parked at its goal, car_1 keeps running until stopped: give the last of the hostile
+    // messages time to arrive (the test clock lets it finish faster than they travel).
+    tokio::time::sleep(Duration::from_secs(1)).await;
     let reports = run.stop().await;
     let d = reports["car_1"].drops;
     assert!(d.malformed >= 3, "{d:?}");

@@ -156,6 +156,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
                 method,
                 languages: None,
                 seed,
+                clock: None,
             };
             let report =
                 run_agent(opts, session, shutdown_signal())
