@@ -165,7 +165,10 @@ const REPLAN_STEPS: u64 = 5;
 
 /// How long, in lockstep, the agent waits for its live peers' poses of a step before it
 /// decides without them.
-const POSE_BARRIER: Duration = Duration::from_millis(3000);
+const POSE_BARRIER: Duration = Duration::from_millis(10_000);
+
+/// A negotiation turn's deadline in lockstep, ms (live mode: the negotiator's default).
+const LOCKSTEP_TURN_MS: u64 = 5_000;
 
 /// Runs one agent on `session` until it reaches its goal and is told to stop, leaves through
 /// the exit, the simulator's clock stops, or `shutdown` completes.
@@ -211,6 +214,14 @@ pub async fn run_agent(
             10_000
         } else {
             cape_negotiation::Config::default().open_grace_ms
+        },
+        // A turn's deadline is for a member that went silent. In lockstep the world waits
+        // for the round, so a slow (loaded) machine must not turn a slow member into a
+        // skipped one: that would change the episode.
+        turn_deadline_ms: if lockstep {
+            LOCKSTEP_TURN_MS
+        } else {
+            cape_negotiation::Config::default().turn_deadline_ms
         },
         ..cape_negotiation::Config::default()
     };
@@ -849,6 +860,11 @@ impl Vehicle {
         {
             return true;
         }
+        // A peer whose token is known but whose first pose is not: wait for it (a fleet
+        // starting together first meets with every pose in).
+        if !self.unplaced.is_empty() {
+            return false;
+        }
         // Peers that announced the step before are stepping with me: wait for them. One
         // that has not (parked and no longer ticked, or a live robot) is not waited for.
         self.peers
@@ -954,34 +970,35 @@ impl Vehicle {
         let trust_lost = self.lost_holds >= self.fleet.world.max_hold_steps;
         let me_moving = guard::in_motion(self.history.iter());
         let me = self.id.as_str();
-        let verdict = guard::check_step(&self.fleet.vehicle, &s.pose, &next, &self.peers, |id, p| {
-            let age = if !p.alive && trust_lost {
-                Age::Steps(1)
-            } else {
-                match (lockstep, p.step) {
-                    (true, Some(ps)) => Age::Steps(my_step.saturating_sub(ps) + 1),
-                    _ => Age::Millis {
-                        elapsed: now.saturating_sub(p.received_ms),
-                        step_ms,
-                    },
-                }
-            };
-            // A lost peer is not going anywhere of its own accord: it is where it was.
-            let mine = !p.alive
-                || guard::right_of_way(
-                    me_moving,
-                    guard::in_motion(p.history.iter()),
-                    self.first_by_round.get(id).copied(),
-                    me,
-                    id,
-                );
-            let rule = if mine {
-                guard::PeerRule::Stays
-            } else {
-                guard::PeerRule::Roams
-            };
-            (age, rule)
-        });
+        let verdict =
+            guard::check_step(&self.fleet.vehicle, &s.pose, &next, &self.peers, |id, p| {
+                let age = if !p.alive && trust_lost {
+                    Age::Steps(1)
+                } else {
+                    match (lockstep, p.step) {
+                        (true, Some(ps)) => Age::Steps(my_step.saturating_sub(ps) + 1),
+                        _ => Age::Millis {
+                            elapsed: now.saturating_sub(p.received_ms),
+                            step_ms,
+                        },
+                    }
+                };
+                // A lost peer is not going anywhere of its own accord: it is where it was.
+                let mine = !p.alive
+                    || guard::right_of_way(
+                        me_moving,
+                        guard::in_motion(p.history.iter()),
+                        self.first_by_round.get(id).copied(),
+                        me,
+                        id,
+                    );
+                let rule = if mine {
+                    guard::PeerRule::Stays
+                } else {
+                    guard::PeerRule::Roams
+                };
+                (age, rule)
+            });
         match verdict {
             Ok(()) => {
                 self.expect = Some(target);

@@ -106,10 +106,22 @@ impl StepClock {
     /// past a step whose bodies are not all commanded by `deadline`; it ends with the last
     /// handle to the clock.
     pub fn start(deadline: Duration) -> StepClock {
-        let (tx, _) = watch::channel(1);
+        Self::with_state(deadline, 1, false)
+    }
+
+    /// A clock before its first step: bodies may take their seats, and step 1 starts on
+    /// [`resume`](Self::resume), so a fleet starts together and no vehicle's first pose
+    /// goes out before every vehicle listens.
+    pub fn paused(deadline: Duration) -> StepClock {
+        Self::with_state(deadline, 0, true)
+    }
+
+    fn with_state(deadline: Duration, step: u64, paused: bool) -> StepClock {
+        let (tx, _) = watch::channel(step);
         let shared = Arc::new(ClockShared {
             state: Mutex::new(ClockState {
-                step: 1,
+                step,
+                paused,
                 ..ClockState::default()
             }),
             step: tx,
@@ -126,7 +138,11 @@ impl StepClock {
                         let Some(shared) = weak.upgrade() else { return };
                         let mut st = shared.lock();
                         if st.step == seen && !st.paused {
-                            tracing::warn!(step = seen, ?deadline, "step clock: a body missed the deadline; stepping on");
+                            tracing::warn!(
+                                step = seen,
+                                ?deadline,
+                                "step clock: a body missed the deadline; stepping on"
+                            );
                             shared.advance(&mut st);
                         }
                     }
@@ -146,17 +162,21 @@ impl StepClock {
         self.shared.lock().seats.len()
     }
 
-    /// Keeps the clock at its step (bodies may join, and be commanded, but step 2 does not
-    /// start) until [`resume`](Self::resume): a fleet starts together.
+    /// Keeps the clock at its step (bodies may join, and be commanded, but the next step
+    /// does not start) until [`resume`](Self::resume).
     pub fn pause(&self) {
         self.shared.lock().paused = true;
     }
 
-    /// Lets the clock go on.
+    /// Lets the clock go on (a clock created [`paused`](Self::paused) starts step 1).
     pub fn resume(&self) {
         let mut st = self.shared.lock();
         st.paused = false;
-        self.shared.advance_if_all_done(&mut st);
+        if st.step == 0 {
+            self.shared.advance(&mut st);
+        } else {
+            self.shared.advance_if_all_done(&mut st);
+        }
     }
 
     fn seat(&self) -> ClockSeat {
@@ -207,6 +227,7 @@ impl ClockSeat {
     async fn next(&mut self) -> Result<u64, BodyError> {
         loop {
             let now = *self.steps.borrow_and_update();
+            // (Step 0 is a paused clock's wait before the first step.)
             if now > self.last {
                 self.last = now;
                 return Ok(now);

@@ -263,7 +263,11 @@ mod tests {
         let to = Pose::new(200.0, 500.0, 0.0);
         // Fresh: gap 250 after the step, fine. Three steps old: grown by 300, blocked.
         assert!(check_step(&v, &from, &to, &peers, fresh(PeerRule::Stays)).is_ok());
-        assert!(check_step(&v, &from, &to, &peers, |_, _| (Age::Steps(4), PeerRule::Stays)).is_err());
+        assert!(check_step(&v, &from, &to, &peers, |_, _| (
+            Age::Steps(4),
+            PeerRule::Stays
+        ))
+        .is_err());
     }
 
     #[test]

@@ -498,8 +498,10 @@ impl Negotiator {
         // A session id must be unique over time: without a step, the trigger instant is
         // the pose's stamp, or this agent's clock.
         let stamp_ms = match (own.step, own.stamp_ms) {
+            // A stepped pose names the instant: the id is then the same on every run.
+            (Some(_), _) => None,
             (None, None) => Some(now.0),
-            (_, stamp) => stamp,
+            (None, stamp) => stamp,
         };
         let mut open = SessionOpen::new(
             self.me.clone(),

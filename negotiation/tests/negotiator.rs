@@ -313,13 +313,19 @@ fn a_steps_poses_at_once_open_one_session_with_the_whole_group() {
     let mut n = Negotiator::new(id("car_1"), cfg).unwrap();
     let far = n.on_step_poses(
         &pose(&id("car_1"), 0.0, 4),
-        [&pose(&id("car_2"), 900.0, 4), &pose(&id("car_3"), 1600.0, 4)],
+        [
+            &pose(&id("car_2"), 900.0, 4),
+            &pose(&id("car_3"), 1600.0, 4),
+        ],
         Millis(0),
     );
     assert!(far.is_empty(), "{far:?}");
     let acts = n.on_step_poses(
         &pose(&id("car_1"), 0.0, 5),
-        [&pose(&id("car_2"), 600.0, 5), &pose(&id("car_3"), 1200.0, 5)],
+        [
+            &pose(&id("car_2"), 600.0, 5),
+            &pose(&id("car_3"), 1200.0, 5),
+        ],
         Millis(10),
     );
     let open = acts

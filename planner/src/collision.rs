@@ -1075,7 +1075,7 @@ pub fn step_separation(
     let (ra, rb) = (fa.circumradius(), fb.circumradius());
     // Centres move linearly: their smallest distance over the step is a closed form, and
     // the footprints' gap is at least that minus both circumradii.
-    let centres = segment_pair_min_distance(a0, a1, b0, b1);
+    let centres = centre_min_distance(a0, a1, b0, b1);
     let lower = centres - ra - rb;
     if lower >= FAR_GAP {
         return lower;
@@ -1136,14 +1136,82 @@ pub fn step_separation(
     (best - SEPARATION_TOLERANCE).min(far_floor).max(0.0)
 }
 
+/// Is the smallest gap between the two footprints over the step, both moving by the motion
+/// model, at least `threshold`? The same Lipschitz bound as [`step_separation`] (the gap
+/// changes per unit of step fraction by at most both centres' moves plus each circumradius
+/// times its turn), but an interval is settled as soon as its bound reaches `threshold`
+/// rather than refined to the exact minimum, and a pair whose centres stay far enough apart
+/// is settled without looking at the footprints. Conservative: `false` whenever it cannot
+/// prove the gap, so with `threshold = separation + SEPARATION_TOLERANCE` a `true` here
+/// means `step_separation` would report at least `separation` too, only cheaper.
+pub fn step_clear(
+    fa: &Footprint,
+    a0: &Pose,
+    a1: &Pose,
+    fb: &Footprint,
+    b0: &Pose,
+    b1: &Pose,
+    threshold: f64,
+) -> bool {
+    if centre_min_distance(a0, a1, b0, b1) - fa.circumradius() - fb.circumradius() >= threshold {
+        return true;
+    }
+    let turn = |p: &Pose, q: &Pose| {
+        crate::geom::angle_diff_deg(q.theta, p.theta)
+            .abs()
+            .to_radians()
+    };
+    let speed = a0.distance(a1)
+        + fa.circumradius() * turn(a0, a1)
+        + b0.distance(b1)
+        + fb.circumradius() * turn(b0, b1);
+    if !speed.is_finite() {
+        return false;
+    }
+    let gap_at = |t: f64| {
+        let pa = fa.corners(&a0.lerp(a1, t));
+        let pb = fb.corners(&b0.lerp(b1, t));
+        polygon_distance(&pa, &pb, true)
+    };
+    // False for NaN: a gap that cannot be measured is not proven clear.
+    let at_least = |v: f64| v >= threshold;
+    let (g0, g1) = (gap_at(0.0), gap_at(1.0));
+    if !(at_least(g0) && at_least(g1)) {
+        return false;
+    }
+    let mut stack = [(0.0_f64, 1.0_f64, g0, g1); 16];
+    let mut len = 1usize;
+    let mut evaluations = 2usize;
+    while len > 0 {
+        len -= 1;
+        let (t0, t1, g0, g1) = stack[len];
+        if 0.5 * (g0 + g1 - speed * (t1 - t0)) >= threshold {
+            continue;
+        }
+        if evaluations >= 24 || len + 2 > stack.len() {
+            return false;
+        }
+        let tm = 0.5 * (t0 + t1);
+        let gm = gap_at(tm);
+        evaluations += 1;
+        if !at_least(gm) {
+            return false;
+        }
+        stack[len] = (t0, tm, g0, gm);
+        stack[len + 1] = (tm, t1, gm, g1);
+        len += 2;
+    }
+    true
+}
+
 /// The gap between two footprints standing still, 0 when they touch or overlap.
 pub fn footprint_gap(fa: &Footprint, a: &Pose, fb: &Footprint, b: &Pose) -> f64 {
     polygon_distance(&fa.corners(a), &fb.corners(b), true)
 }
 
-/// Smallest distance between two points moving linearly over the same unit of time, from
-/// `a0` to `a1` and from `b0` to `b1`.
-fn segment_pair_min_distance(a0: &Pose, a1: &Pose, b0: &Pose, b1: &Pose) -> f64 {
+/// Smallest distance between two points (the vehicles' centres) moving linearly over the
+/// same unit of time, from `a0` to `a1` and from `b0` to `b1`.
+pub fn centre_min_distance(a0: &Pose, a1: &Pose, b0: &Pose, b1: &Pose) -> f64 {
     let p = b0.point() - a0.point();
     let v = (b1.point() - b0.point()) - (a1.point() - a0.point());
     let vv = v.norm_squared();

@@ -25,11 +25,13 @@
 //! Distances are map units; steps are timeline indices (step `k` moves from entry `k - 1` to
 //! entry `k`).
 
-use crate::collision::{polygon_distance, step_separation, Nearest, World, SEPARATION_TOLERANCE};
+use crate::collision::{
+    centre_min_distance, step_clear, step_separation, Nearest, World, SEPARATION_TOLERANCE,
+};
 use crate::dsl::{resolve_selection, EditSet, Judged, ParsedProgram};
 /// The per-line report types, defined with the DSL and shared with [`crate::dsl::apply`].
 pub use crate::dsl::{LineReport, LineStatus};
-use crate::geom::{angle_diff_deg, Footprint, Path, Pose};
+use crate::geom::{Footprint, Path, Pose};
 use serde::{Deserialize, Serialize};
 use std::cell::RefCell;
 use std::collections::{HashMap, HashSet};
@@ -611,13 +613,13 @@ impl<'w> Checker<'w> {
             };
             let cached = self.near.borrow().get(&key).copied();
             let gap = cached.unwrap_or_else(|| {
-                let gap =
-                    if clearly_apart(&self.footprint, a0, a1, &peer.footprint, b0, b1, threshold) {
-                        None
-                    } else {
-                        let d = step_separation(&self.footprint, a0, a1, &peer.footprint, b0, b1);
-                        (d < self.separation).then_some(d)
-                    };
+                let gap = if step_clear(&self.footprint, a0, a1, &peer.footprint, b0, b1, threshold)
+                {
+                    None
+                } else {
+                    let d = step_separation(&self.footprint, a0, a1, &peer.footprint, b0, b1);
+                    (d < self.separation).then_some(d)
+                };
                 self.near.borrow_mut().insert(key, gap);
                 gap
             });
@@ -722,80 +724,6 @@ fn steps(tl: &[Pose]) -> impl Iterator<Item = (&Pose, &Pose)> {
 /// True when the two footprints certainly stay at least `threshold` apart through the step
 /// (both moving by the motion model); false when that is not proven cheaply.
 ///
-/// The same Lipschitz bound as [`step_separation`] (the gap changes per unit of step fraction
-/// by at most both centres' moves plus each circumradius times its turn), but an interval is
-/// settled as soon as its bound reaches `threshold` rather than refined to the exact minimum.
-/// With `threshold = separation + SEPARATION_TOLERANCE` a `true` here means `step_separation`
-/// would also report at least `separation`, so the verdict is the same, only cheaper.
-fn clearly_apart(
-    fa: &Footprint,
-    a0: &Pose,
-    a1: &Pose,
-    fb: &Footprint,
-    b0: &Pose,
-    b1: &Pose,
-    threshold: f64,
-) -> bool {
-    let turn = |p: &Pose, q: &Pose| angle_diff_deg(q.theta, p.theta).abs().to_radians();
-    let speed = a0.distance(a1)
-        + fa.circumradius() * turn(a0, a1)
-        + b0.distance(b1)
-        + fb.circumradius() * turn(b0, b1);
-    if !speed.is_finite() {
-        return false;
-    }
-    let gap_at = |t: f64| {
-        let pa = fa.corners(&a0.lerp(a1, t));
-        let pb = fb.corners(&b0.lerp(b1, t));
-        polygon_distance(&pa, &pb, true)
-    };
-    let (g0, g1) = (gap_at(0.0), gap_at(1.0));
-    if !(at_least(g0, threshold) && at_least(g1, threshold)) {
-        return false;
-    }
-    let mut stack = [(0.0_f64, 1.0_f64, g0, g1); 16];
-    let mut len = 1usize;
-    let mut evaluations = 2usize;
-    while len > 0 {
-        len -= 1;
-        let (t0, t1, g0, g1) = stack[len];
-        if 0.5 * (g0 + g1 - speed * (t1 - t0)) >= threshold {
-            continue;
-        }
-        if evaluations >= 24 || len + 2 > stack.len() {
-            return false;
-        }
-        let tm = 0.5 * (t0 + t1);
-        let gm = gap_at(tm);
-        evaluations += 1;
-        if !at_least(gm, threshold) {
-            return false;
-        }
-        stack[len] = (t0, tm, g0, gm);
-        stack[len + 1] = (tm, t1, gm, g1);
-        len += 2;
-    }
-    true
-}
-
-/// `v >= t`, false for NaN: a gap that cannot be measured is not proven clear.
-fn at_least(v: f64, t: f64) -> bool {
-    v >= t
-}
-
-/// Smallest distance between the two centres while both move linearly through one step.
-fn centre_min_distance(a0: &Pose, a1: &Pose, b0: &Pose, b1: &Pose) -> f64 {
-    let (px, py) = (b0.x - a0.x, b0.y - a0.y);
-    let (vx, vy) = ((b1.x - b0.x) - (a1.x - a0.x), (b1.y - b0.y) - (a1.y - a0.y));
-    let vv = vx * vx + vy * vy;
-    let t = if vv < 1e-12 {
-        0.0
-    } else {
-        (-(px * vx + py * vy) / vv).clamp(0.0, 1.0)
-    };
-    (px + vx * t).hypot(py + vy * t)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

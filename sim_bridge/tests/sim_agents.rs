@@ -2,9 +2,9 @@
 //! lot fleets: in-process (`run_agent` tasks) and as `cape-agent` child processes. Each
 //! succeeds with no collision; the same seed gives the same trace.
 //!
-//! The episodes run one at a time ([`ONE_AT_A_TIME`]): the agents' negotiation has wall-clock
-//! turn deadlines, so a machine loaded with several episodes at once can change what they
-//! decide (the simulator's side is deterministic whatever the load: see `sim_episodes.rs`).
+//! The episodes run one at a time ([`ONE_AT_A_TIME`]): in lockstep what the agents decide
+//! does not depend on timing, but their negotiation turns still have wall-clock deadlines
+//! (generous ones), and a machine loaded with several episodes at once could reach them.
 
 mod harness;
 
@@ -46,20 +46,17 @@ fn assert_clean_success(r: &cape_sim::RunOutcome) {
     assert_eq!(m.end, EndReason::AllDone);
     for v in &m.vehicles {
         assert!(v.optimal_steps.is_some(), "{}", v.id);
-        // Misses and rejections are the agent's business (the simulator held the vehicle);
-        // show them rather than fail on them.
-        if v.missed + v.rejected > 0 {
-            eprintln!(
-                "{}: {} deadlines missed, {} commands rejected",
-                v.id, v.missed, v.rejected
-            );
+        // A rejected command is a move the vehicle cannot make: an agent bug.
+        assert_eq!(v.rejected, 0, "{}: commands rejected", v.id);
+        // A missed deadline is the machine's load (the simulator held the vehicle): shown.
+        if v.missed > 0 {
+            eprintln!("{}: {} deadlines missed", v.id, v.missed);
         }
     }
     assert!(r.folder.join("episode.png").is_file());
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-#[ignore = "cape-agent: head-on in the aisle, both runtime guards hold at step 3 and both move at step 4 (each extrapolates the other as stopped): collision at step 5"]
 async fn two_cars_in_process() {
     let _one = ONE_AT_A_TIME.lock().await;
     let out = temp_dir("agents2");
@@ -100,7 +97,6 @@ async fn three_cars_in_process() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-#[ignore = "cape-agent: see two_cars_in_process"]
 async fn two_cars_as_processes() {
     let _one = ONE_AT_A_TIME.lock().await;
     let out = temp_dir("agents2p");
@@ -128,7 +124,6 @@ async fn three_cars_as_processes() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-#[ignore = "cape-agent: when a session opens depends on wall-clock timing (3-car, seed 5: sessions at steps 12 and 19 in 5 runs of 6, 12 and 15 in the sixth)"]
 async fn the_same_seed_gives_the_same_trace_with_real_agents() {
     let _one = ONE_AT_A_TIME.lock().await;
     let mut traces = Vec::new();
@@ -136,8 +131,19 @@ async fn the_same_seed_gives_the_same_trace_with_real_agents() {
         let out = temp_dir("agentsdet");
         let mut o = in_process(&shipped("parking_lot_3car.toml"), &out);
         o.seed = Some(5);
+        // A vehicle held at a missed deadline would change the trace: on a loaded machine
+        // wait as long as it takes.
+        o.clock.deadline = Duration::from_secs(60);
         run(&o).await.expect("run");
         traces.push(std::fs::read_to_string(out.join("trace.jsonl")).expect("trace"));
     }
-    assert!(traces[0] == traces[1], "the traces differ");
+    if let Some((i, (a, b))) = traces[0]
+        .lines()
+        .zip(traces[1].lines())
+        .enumerate()
+        .find(|(_, (a, b))| a != b)
+    {
+        panic!("the traces differ from line {}:\n{a}\n{b}", i + 1);
+    }
+    assert_eq!(traces[0].len(), traces[1].len(), "one trace is longer");
 }

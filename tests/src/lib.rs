@@ -293,13 +293,13 @@ impl InProcessFleet {
         run
     }
 
-    /// Lets the test clock go on past step 1, a moment after the last Zenoh declarations.
+    /// Starts the test clock's step 1, a moment after the last Zenoh declarations.
     pub async fn go(&self) {
         tokio::time::sleep(Duration::from_millis(500)).await;
         self.clock.resume();
     }
 
-    /// Like [`start`](Self::start), but the clock stays at step 1 until [`go`](Self::go):
+    /// Like [`start`](Self::start), but the clock waits before step 1 until [`go`](Self::go):
     /// for tests that set up other publishers first.
     pub async fn start_paused(fleet: Fleet, ids: &[&str], method: Method) -> InProcessFleet {
         init_logging();
@@ -329,7 +329,7 @@ impl InProcessFleet {
             hub,
             endpoints,
             stop,
-            clock: StepClock::start(TEST_STEP_DEADLINE),
+            clock: StepClock::paused(TEST_STEP_DEADLINE),
             agents: vec![],
         };
         let all: Vec<String> = fleet.agents.iter().map(|a| a.id.clone()).collect();
@@ -338,9 +338,8 @@ impl InProcessFleet {
         } else {
             ids.iter().map(|s| s.to_string()).collect()
         };
-        // The fleet starts together: the clock waits at step 1 until every vehicle is on
-        // it (and a moment more, in go, for the Zenoh declarations to meet).
-        this.clock.pause();
+        // The fleet starts together: the clock waits before step 1 until every vehicle is
+        // on it (and a moment more, in go, for the Zenoh declarations to meet).
         for id in &chosen {
             this.spawn(id, method).await;
         }

@@ -8,7 +8,7 @@
 //!
 //! Invariants: deterministic, no I/O, total (empty timelines give no conflicts).
 
-use cape_planner::collision::step_separation;
+use cape_planner::collision::{step_clear, step_separation, SEPARATION_TOLERANCE};
 use cape_planner::geom::{steps_needed, Footprint, Path, Pose};
 use cape_planner::map::{Map, PlaceKind};
 use std::collections::BTreeMap;
@@ -47,7 +47,8 @@ pub struct Encounter {
     pub conflict_steps: usize,
     /// The first such step (`k`: the move into entry `k`), if any.
     pub first: Option<usize>,
-    /// The smallest gap over all steps, map units (∞ for an empty timeline).
+    /// The smallest gap over all steps, map units (∞ for an empty timeline): exact below the
+    /// separation; a step clear of the other counts as exactly the separation.
     pub min_gap: f64,
 }
 
@@ -92,7 +93,22 @@ pub fn encounter_leaving(
     }
     let horizon = mine.len().max(other.len()) - 1;
     let mut check = |k: usize, a0: Pose, a1: Pose, b0: Pose, b1: Pose| {
-        let g = step_separation(fa, &a0, &a1, fb, &b0, &b1);
+        // Clear steps (most of them) are settled by a cheap bound and count as `separation`,
+        // a lower bound of their gap: only gaps below it are measured exactly.
+        let clear = step_clear(
+            fa,
+            &a0,
+            &a1,
+            fb,
+            &b0,
+            &b1,
+            separation + SEPARATION_TOLERANCE,
+        );
+        let g = if clear {
+            separation
+        } else {
+            step_separation(fa, &a0, &a1, fb, &b0, &b1)
+        };
         let g = if g.is_nan() { 0.0 } else { g };
         e.min_gap = e.min_gap.min(g);
         if g < separation {
