@@ -167,6 +167,9 @@ const REPLAN_STEPS: u64 = 5;
 /// decides without them.
 const POSE_BARRIER: Duration = Duration::from_millis(10_000);
 
+/// How often, waiting at the pose barrier, a vehicle announces its pose again.
+const REANNOUNCE: Duration = Duration::from_millis(200);
+
 /// A negotiation turn's deadline in lockstep, ms (live mode: the negotiator's default).
 const LOCKSTEP_TURN_MS: u64 = 5_000;
 
@@ -266,12 +269,17 @@ pub async fn run_agent(
         expect: None,
         planning: false,
         queued_round: None,
+        deferred_round: None,
         first_by_round: std::collections::HashMap::new(),
         lost_holds: 0,
         unplaced: std::collections::BTreeMap::new(),
         pending: None,
         barrier_since: None,
+        announced_at: None,
+        announced: None,
         step_poses: std::collections::BTreeMap::new(),
+        step_gone: vec![],
+        last_step_held: None,
         deferred: vec![],
         heard_from_operator: vec![],
         jobs: jobs_tx,
@@ -367,6 +375,9 @@ struct Vehicle {
     planning: bool,
     /// A negotiation round that completed while another was planning: it runs next.
     queued_round: Option<QueuedRound>,
+    /// Lockstep: a round asked for before the step's poses were all in; it starts at the
+    /// pose barrier.
+    deferred_round: Option<QueuedRound>,
     /// For each peer this vehicle negotiated with: does it go before that peer (the latest
     /// shared round's priority order)?
     first_by_round: std::collections::HashMap<String, bool>,
@@ -380,9 +391,17 @@ struct Vehicle {
     pending: Option<StepStart>,
     /// When the pending step started waiting for the peers' poses.
     barrier_since: Option<Instant>,
+    /// When this vehicle last announced its pose, and the pose of the current step.
+    announced_at: Option<Instant>,
+    announced: Option<cape_protocol::Pose>,
     /// Lockstep: the poses of the step being decided that the negotiator has not seen yet,
     /// this vehicle's own included; they go to it together at the pose barrier.
     step_poses: std::collections::BTreeMap<AgentId, cape_protocol::Pose>,
+    /// Lockstep: peers whose liveliness went away, for the negotiator at the barrier.
+    step_gone: Vec<AgentId>,
+    /// Lockstep: whether the vehicle held in the step just commanded, for the negotiator
+    /// at the next barrier.
+    last_step_held: Option<bool>,
     /// Lockstep: speech and planning held back until the step's poses are all in.
     deferred: Vec<Action>,
     /// Operator instructions not yet used by a round.
@@ -413,7 +432,13 @@ impl Vehicle {
         tokio::pin!(shutdown);
         // The first plan: candidate 0 of my own, before anyone is heard (planner-only's
         // one and only plan).
-        self.start_round(None, vec![], vec![self.id.to_string()], 0);
+        let first = (None, vec![], vec![self.id.to_string()], 0);
+        if self.lockstep {
+            // At the first step's pose barrier, like every plan in lockstep.
+            self.deferred_round = Some(first);
+        } else {
+            self.start_round(first.0, first.1, first.2, first.3);
+        }
         while !self.done {
             let wake = self.wake_deadline();
             tokio::select! {
@@ -437,6 +462,7 @@ impl Vehicle {
                 () = sleep_until(self.started, wake), if wake.is_some() => {
                     let actions = self.negotiator.tick(self.now());
                     self.run_actions(actions, link).await;
+                    self.reannounce(link).await;
                 }
             }
             self.try_act(&mut body, link).await?;
@@ -447,13 +473,34 @@ impl Vehicle {
     /// The next time the loop must wake without input: the negotiator's timer, or the end
     /// of the pose barrier.
     fn wake_deadline(&self) -> Option<Millis> {
-        let barrier = self
-            .barrier_since
-            .map(|t| Millis((t + POSE_BARRIER).duration_since(self.started).as_millis() as u64));
-        match (self.negotiator.next_wakeup(), barrier) {
-            (Some(a), Some(b)) => Some(a.min(b)),
-            (a, b) => a.or(b),
+        let at = |t: Instant| Millis(t.duration_since(self.started).as_millis() as u64);
+        let barrier = self.barrier_since.map(|t| at(t + POSE_BARRIER));
+        let announce = match (self.lockstep, self.announced_at) {
+            (true, Some(t)) => Some(at(t + REANNOUNCE)),
+            _ => None,
+        };
+        [self.negotiator.next_wakeup(), barrier, announce]
+            .into_iter()
+            .flatten()
+            .min()
+    }
+
+    /// Lockstep, when a step lasts (a peer is still deciding, or waits at its pose
+    /// barrier): announce this step's pose again, in case the first went out before a peer
+    /// listened (one that started late, or whose Zenoh routes were not complete), so no
+    /// vehicle waits out its barrier, and the world its deadline, for a pose that was lost.
+    async fn reannounce(&mut self, link: &Link) {
+        let due = self.announced_at.is_some_and(|t| t.elapsed() >= REANNOUNCE);
+        if !self.lockstep || !due {
+            return;
         }
+        let Some(last) = &self.announced else { return };
+        let mut msg = last.clone();
+        msg.seq = self.pose_seq.next_seq();
+        if let Err(e) = link.publish_pose(&msg).await {
+            tracing::warn!(error = %e, "publishing the pose");
+        }
+        self.announced_at = Some(Instant::now());
     }
 
     fn on_inbound(&mut self, ev: Inbound) -> Vec<Action> {
@@ -499,6 +546,11 @@ impl Vehicle {
                     self.peers.on_lost(&id);
                 }
                 tracing::info!(peer = %id, left, "peer lost");
+                if self.lockstep {
+                    // Told to the negotiator with the rest of the step, at the barrier.
+                    self.step_gone.push(id);
+                    return vec![];
+                }
                 self.negotiator.on_peer_lost(&id, now)
             }
             Inbound::Session(msg) if self.method.negotiates() => {
@@ -606,7 +658,7 @@ impl Vehicle {
             instruction: plan.instruction.clone(),
             program: plan.program.clone(),
             backend: plan.backends.clone(),
-            report: serde_json::to_value(&plan.report).unwrap_or(serde_json::Value::Null),
+            report: plan.published_report(),
         }
     }
 
@@ -616,7 +668,7 @@ impl Vehicle {
             // poses: wait for all of them before speaking or planning.
             if self.lockstep
                 && matches!(action, Action::Speak(_) | Action::RoundComplete(_))
-                && !self.pending.is_none_or(|s| self.poses_in(s.step))
+                && !self.at_barrier()
             {
                 self.deferred.push(action);
                 continue;
@@ -751,6 +803,14 @@ impl Vehicle {
             }
             return;
         }
+        if self.lockstep && !self.at_barrier() {
+            // In lockstep a plan must be a function of the step's poses: start it once they
+            // are all in. A negotiated round is not displaced by a replan of my own.
+            if session.is_some() || self.deferred_round.as_ref().is_none_or(|d| d.0.is_none()) {
+                self.deferred_round = Some((session, heard, members, round));
+            }
+            return;
+        }
         self.planning = true;
         let utterances = self.spoken(&heard, round);
         self.heard_from_operator.clear();
@@ -828,6 +888,8 @@ impl Vehicle {
         if let Err(e) = link.publish_pose(&msg).await {
             tracing::warn!(error = %e, "publishing the pose");
         }
+        self.announced_at = Some(Instant::now());
+        self.announced = Some(msg.clone());
         if self.method.negotiates() {
             if self.lockstep {
                 self.step_poses.insert(self.id.clone(), msg);
@@ -848,7 +910,16 @@ impl Vehicle {
     fn busy(&self) -> bool {
         let negotiating = self.method.negotiates()
             && (self.negotiator.is_negotiating() || self.negotiator.awaiting_open());
-        negotiating || self.planning
+        negotiating || self.planning || self.deferred_round.is_some()
+    }
+
+    /// In lockstep: may the agent speak or plan now? Not while a step's poses are still
+    /// coming in, so what it says and plans is a function of the step, not of when messages
+    /// arrived. Between two steps it may: sessions open only at a barrier, and the opener
+    /// holds its step until the round is done, so the next step cannot begin meanwhile and
+    /// the agent's view is the last step's, whole.
+    fn at_barrier(&self) -> bool {
+        self.pending.is_none_or(|s| self.poses_in(s.step))
     }
 
     /// In lockstep: have all live peers announced this step's pose (or has the barrier
@@ -886,15 +957,25 @@ impl Vehicle {
             let mut actions = std::mem::take(&mut self.deferred);
             if self.lockstep {
                 let mut poses = std::mem::take(&mut self.step_poses);
+                let gone = std::mem::take(&mut self.step_gone);
                 if let Some(own) = poses.remove(&self.id) {
                     let alive = poses
                         .values()
                         .filter(|p| self.peers.get(p.id.as_str()).is_some_and(|t| t.alive));
-                    actions.extend(self.negotiator.on_step_poses(&own, alive, now));
+                    let held = self.last_step_held.take();
+                    actions.extend(self.negotiator.on_step_poses(&own, alive, &gone, held, now));
+                } else {
+                    // Mid-step (a session in progress): the step's poses are already in.
+                    for id in &gone {
+                        actions.extend(self.negotiator.on_peer_lost(id, now));
+                    }
                 }
             }
             actions.extend(self.negotiator.tick(now));
             self.run_actions(actions, link).await;
+        }
+        if let Some((session, heard, members, round)) = self.deferred_round.take() {
+            self.start_round(session, heard, members, round);
         }
         if self.busy() && self.lockstep {
             // Negotiation happens between ticks: answer once the round is done.
@@ -912,7 +993,11 @@ impl Vehicle {
         if guarded {
             self.report.guard_holds += 1;
         }
-        if self.method.negotiates() {
+        if self.lockstep {
+            // Counted at the next step's barrier: a cooldown that ends here must not open a
+            // session before the next step's poses are in (nor race the next tick).
+            self.last_step_held = Some(guarded);
+        } else if self.method.negotiates() {
             let actions = self.negotiator.on_execution_step(guarded, self.now());
             self.run_actions(actions, link).await;
         }
@@ -997,6 +1082,14 @@ impl Vehicle {
                 } else {
                     guard::PeerRule::Roams
                 };
+                tracing::trace!(
+                    peer = id,
+                    ?age,
+                    ?rule,
+                    x = p.pose.x,
+                    y = p.pose.y,
+                    "guard rule"
+                );
                 (age, rule)
             });
         match verdict {

@@ -270,8 +270,39 @@ pub struct RoundPlan {
     pub backends: Backends,
     /// The verifier's report.
     pub report: Verified,
+    /// The candidates the program chose from (index = position).
+    pub candidates: Vec<Path>,
+    /// The peer paths the program was verified against (conditioned on what they said).
+    pub predicted: Vec<PeerPath>,
     /// Wall time of the whole round, milliseconds.
     pub latency_ms: f64,
+}
+
+impl RoundPlan {
+    /// The report as published on the decision log: the verifier's report plus the
+    /// candidates (`[{index, waypoints}]`) and the predicted peer paths (`[{id, waypoints}]`)
+    /// it was judged on, so a person (or the replay) can see what the program chose from.
+    pub fn published_report(&self) -> serde_json::Value {
+        let mut v = serde_json::to_value(&self.report).unwrap_or(serde_json::Value::Null);
+        if let Some(obj) = v.as_object_mut() {
+            obj.insert(
+                "candidates".into(),
+                self.candidates
+                    .iter()
+                    .enumerate()
+                    .map(|(index, path)| serde_json::json!({"index": index, "waypoints": path}))
+                    .collect(),
+            );
+            obj.insert(
+                "predicted".into(),
+                self.predicted
+                    .iter()
+                    .map(|p| serde_json::json!({"id": p.id, "waypoints": p.timeline}))
+                    .collect(),
+            );
+        }
+        v
+    }
 }
 
 /// Planner settings a round uses.
@@ -452,6 +483,8 @@ pub fn plan_round(
         program,
         backends,
         report,
+        candidates,
+        predicted: peers,
         latency_ms: started.elapsed().as_secs_f64() * 1000.0,
     }
 }

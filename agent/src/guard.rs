@@ -16,8 +16,9 @@
 //! stays (and the other checked against exactly that pose) or moved clear of every place the
 //! other could be. Both grow by how far the peer could have gone unseen since its pose was
 //! taken (nothing in lockstep with fresh poses). A step that does not bring the vehicle
-//! closer to a peer is always allowed, so the guard can never freeze a vehicle that is
-//! already too close.
+//! closer to a peer it has the right of way over is always allowed, so the guard can never
+//! freeze the pair's leader when it is already too close; the other holds until the leader
+//! has moved off (it may not even back away: the leader counted on it standing).
 
 use crate::peers::{PeerState, PeerTable};
 use cape_planner::collision::{footprint_gap, step_separation, SEPARATION_TOLERANCE};
@@ -120,10 +121,13 @@ pub fn check_step(
         // bound's tolerance cannot let a vehicle creep closer half a unit at a time.
         let not_closer =
             end_gap >= now_gap - 1e-9 && gap >= now_gap.min(end_gap) - SEPARATION_TOLERANCE - 1e-6;
-        let way_out = if now_gap > 0.0 {
-            not_closer
-        } else {
-            end_gap > now_gap + 1e-6
+        // Only from a peer that stays: one with the right of way checked its own step
+        // against my pose, so moving at all (even away from its centre) could meet its
+        // step; I hold until I am clear of everywhere it can reach.
+        let way_out = match rule {
+            PeerRule::Roams => false,
+            PeerRule::Stays if now_gap > 0.0 => not_closer,
+            PeerRule::Stays => end_gap > now_gap + 1e-6,
         };
         if way_out {
             continue;
@@ -295,6 +299,11 @@ mod tests {
     }
 
     proptest! {
+        #![proptest_config(ProptestConfig {
+            max_global_rejects: 1_000_000,
+            ..ProptestConfig::default()
+        })]
+
         /// Whatever the two do, a pair whose steps both pass the guard (the one with the
         /// right of way taking the other where it is, the other keeping clear of everywhere
         /// it can go) keeps its separation through the step, from a start that the guard
@@ -315,10 +324,8 @@ mod tests {
             let seen_by_b = table(&[("a", [a0.x, a0.y, a0.theta])]);
             // A has the right of way.
             let fp = &v.footprint;
-            let start_clear = footprint_gap(fp, &a0, fp, &b0) >= v.separation
-                && footprint_gap(fp, &b0, &POINT, &a0)
-                    - (0.5 * fp.length.hypot(fp.width) + v.max_step) >= v.separation;
-            prop_assume!(start_clear);
+            // (B may start anywhere, even within A's reach: then it must hold.)
+            prop_assume!(footprint_gap(fp, &a0, fp, &b0) >= v.separation);
             let a_ok = check_step(&v, &a0, &a1, &seen_by_a, fresh(PeerRule::Stays)).is_ok();
             let b_ok = b_holds
                 || check_step(&v, &b0, &b1, &seen_by_b, fresh(PeerRule::Roams)).is_ok();

@@ -238,16 +238,24 @@ impl Negotiator {
         self.poll(now)
     }
 
-    /// A whole execution step's poses at once, this agent's own and its peers' (lockstep):
-    /// the trigger is judged once, on all of them, so when a session opens and who is in it
-    /// depends on the step and not on the order the poses arrived in.
+    /// A whole execution step at once (lockstep): this agent's own pose, its peers' poses,
+    /// the peers whose liveliness went away since the last step, and whether this vehicle
+    /// held in the step before (what [`on_execution_step`](Self::on_execution_step) is told
+    /// otherwise; `None` when no step passed). The trigger is judged once, on all of them,
+    /// so when a session opens and who is in it depends on the step and not on the order
+    /// the messages arrived in, nor on when the previous step's command went out.
     pub fn on_step_poses<'a>(
         &mut self,
         own: &Pose,
         peers: impl IntoIterator<Item = &'a Pose>,
+        gone: impl IntoIterator<Item = &'a AgentId>,
+        last_step_held: Option<bool>,
         now: Millis,
     ) -> Vec<Action> {
         let now = self.clock(now);
+        if let Some(held) = last_step_held {
+            self.count_step(held);
+        }
         self.own = Some(own.clone());
         for p in peers {
             if p.id != self.me {
@@ -255,12 +263,20 @@ impl Negotiator {
                 self.peers.insert(p.id.clone(), p.clone());
             }
         }
+        for peer in gone {
+            self.forget(peer);
+        }
         self.poll(now)
     }
 
     /// A peer's liveliness token went away: forget its pose and skip its turns.
     pub fn on_peer_lost(&mut self, peer: &AgentId, now: Millis) -> Vec<Action> {
         let now = self.clock(now);
+        self.forget(peer);
+        self.poll(now)
+    }
+
+    fn forget(&mut self, peer: &AgentId) {
         if *peer != self.me {
             self.peers.remove(peer);
             self.lost.insert(peer.clone());
@@ -270,7 +286,6 @@ impl Negotiator {
                 }
             }
         }
-        self.poll(now)
     }
 
     /// A message decoded from `cape/<fleet>/session/*` (any session: the negotiator also
@@ -359,6 +374,11 @@ impl Negotiator {
     /// cooldowns down and the hold streak up.
     pub fn on_execution_step(&mut self, held: bool, now: Millis) -> Vec<Action> {
         let now = self.clock(now);
+        self.count_step(held);
+        self.poll(now)
+    }
+
+    fn count_step(&mut self, held: bool) {
         for p in self.pairs.values_mut() {
             p.cooldown = p.cooldown.saturating_sub(1);
         }
@@ -367,7 +387,6 @@ impl Negotiator {
         } else {
             0
         };
-        self.poll(now)
     }
 
     /// Lets time pass: fires turn deadlines, the open grace and session expiries.

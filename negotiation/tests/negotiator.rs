@@ -317,6 +317,8 @@ fn a_steps_poses_at_once_open_one_session_with_the_whole_group() {
             &pose(&id("car_2"), 900.0, 4),
             &pose(&id("car_3"), 1600.0, 4),
         ],
+        [],
+        None,
         Millis(0),
     );
     assert!(far.is_empty(), "{far:?}");
@@ -326,6 +328,8 @@ fn a_steps_poses_at_once_open_one_session_with_the_whole_group() {
             &pose(&id("car_2"), 600.0, 5),
             &pose(&id("car_3"), 1200.0, 5),
         ],
+        [],
+        None,
         Millis(10),
     );
     let open = acts
@@ -337,4 +341,53 @@ fn a_steps_poses_at_once_open_one_session_with_the_whole_group() {
         .expect("car_1, the smaller id of the trigger pair, opens");
     assert_eq!(open.members, vec![id("car_1"), id("car_2"), id("car_3")]);
     assert_eq!(open.step, Some(5));
+}
+
+#[test]
+fn a_peer_gone_with_the_steps_poses_is_not_grouped() {
+    let cfg = Config {
+        settle_ms: 0,
+        ..Config::default()
+    };
+    let mut n = Negotiator::new(id("car_1"), cfg).unwrap();
+    let car_2 = pose(&id("car_2"), 600.0, 5);
+    let acts = n.on_step_poses(
+        &pose(&id("car_1"), 0.0, 5),
+        [&car_2],
+        [&id("car_2")],
+        None,
+        Millis(0),
+    );
+    assert!(
+        acts.is_empty(),
+        "car_2 left this step: nobody to negotiate with: {acts:?}"
+    );
+}
+
+#[test]
+fn a_steps_poses_count_the_step_before() {
+    let mut n = Negotiator::new(id("car_1"), Config::default()).unwrap();
+    let far = pose(&id("car_2"), 5000.0, 1);
+    n.on_step_poses(&pose(&id("car_1"), 0.0, 1), [&far], [], None, Millis(0));
+    assert_eq!(n.hold_streak(), 0, "no step passed yet");
+    for step in 2..5 {
+        let far = pose(&id("car_2"), 5000.0, step);
+        n.on_step_poses(
+            &pose(&id("car_1"), 0.0, step),
+            [&far],
+            [],
+            Some(true),
+            Millis(step * 100),
+        );
+    }
+    assert_eq!(n.hold_streak(), 3);
+    let far = pose(&id("car_2"), 5000.0, 5);
+    n.on_step_poses(
+        &pose(&id("car_1"), 0.0, 5),
+        [&far],
+        [],
+        Some(false),
+        Millis(500),
+    );
+    assert_eq!(n.hold_streak(), 0, "a step that moved ends the streak");
 }

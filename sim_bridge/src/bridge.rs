@@ -422,7 +422,8 @@ impl Bridge {
                 self.alive.insert(id);
             }
             Event::Lost(id) => {
-                tracing::warn!(agent = %id, "liveliness lost");
+                // (Expected when a vehicle has left through the exit: its agent ends.)
+                tracing::info!(agent = %id, "liveliness lost");
                 self.alive.remove(&id);
                 self.ever_lost.insert(id);
             }

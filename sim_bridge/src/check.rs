@@ -6,6 +6,7 @@
 //! - a start whose footprint touches an obstacle or leaves the map (it would collide at
 //!   step 0);
 //! - a start whose footprint touches another vehicle's start footprint;
+//! - a parking goal whose footprint touches another vehicle's start footprint;
 //! - a goal whose footprint touches an obstacle or leaves the map (it can never be reached).
 //!
 //! Warned about ([`FleetWarning`]), since the planners need their margins but the world does
@@ -103,6 +104,22 @@ pub fn check_fleet(
                          the planner may refuse it",
                         c.distance,
                         describe(c.nearest)
+                    ),
+                });
+            }
+        }
+        for b in fleet.agents.iter().filter(|b| b.id != a.id) {
+            // A parking goal on another vehicle's start: that vehicle stands there when the
+            // episode begins, so this one would drive into it or wait on it.
+            let parks = a
+                .goal_place(&fleet.map)
+                .is_none_or(|p| p.kind != PlaceKind::Exit);
+            if parks && footprint_gap(&fp, &a.goal_pose, &fp, &b.start_pose) <= 0.0 {
+                return Err(FleetCheckError {
+                    at: at(i, "goal"),
+                    problem: format!(
+                        "the vehicle's goal footprint touches agent {:?}'s start footprint",
+                        b.id
                     ),
                 });
             }
@@ -267,6 +284,17 @@ pose = [3000, 500, 0]
             "{msg}"
         );
         assert!(msg.contains("obstacle \"pillar\""), "{msg}");
+    }
+
+    #[test]
+    fn a_goal_on_another_vehicles_start_is_refused() {
+        let (f, t) = fleet(
+            "[[agent]]\nid = \"a\"\nstart = [500, 500, 0]\ngoal = [3000, 1500, 0]\n\
+             [[agent]]\nid = \"b\"\nstart = [3000, 1550, 0]\ngoal = [500, 1500, 0]\n",
+        );
+        let msg = check_fleet(&f, "fleet.toml", &t).unwrap_err().to_string();
+        assert!(msg.contains("agent \"a\": key goal: "), "{msg}");
+        assert!(msg.contains("agent \"b\"'s start"), "{msg}");
     }
 
     #[test]

@@ -147,7 +147,7 @@ pub struct RunOutcome {
     pub metrics: Metrics,
     /// Warnings about the fleet.
     pub warnings: Vec<FleetWarning>,
-    /// Files that could not be produced (e.g. `episode.png` before the renderer lands), with
+    /// Files that could not be produced (e.g. `episode.png` when it cannot be drawn), with
     /// why.
     pub skipped: Vec<(String, String)>,
 }
@@ -500,8 +500,9 @@ pub async fn run(
     tokio::pin!(shutdown);
     let prepared = prepare_fleet(&opts.fleet_file)?;
     let fleet = Arc::new(prepared.fleet.clone());
+    // (The warnings go back to the caller in the outcome; the CLI prints them once.)
     for w in &prepared.warnings {
-        tracing::warn!("{w}");
+        tracing::debug!("{w}");
     }
     let mut world = SimWorld::from_fleet(&fleet).map_err(|source| RunError::World {
         file: opts.fleet_file.display().to_string(),

@@ -28,7 +28,7 @@ fn jsonl<T: serde::Serialize>(path: &Path, items: &[T]) -> Result<(), WriteError
 }
 
 /// Writes every file of the run folder `dir`. Returns the files skipped (with why), e.g.
-/// `episode.png` while the renderer is not available.
+/// `episode.png` when it cannot be drawn.
 pub fn write(
     dir: &Path,
     fleet: &Fleet,

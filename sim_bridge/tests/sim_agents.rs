@@ -94,6 +94,14 @@ async fn three_cars_in_process() {
         }
         assert!(d["report"].get("timeline").is_some(), "report.timeline");
     }
+    // What the replay draws at a decision: the candidates and the predicted peer paths.
+    let nonempty = |v: &serde_json::Value| v.as_array().is_some_and(|a| !a.is_empty());
+    assert!(
+        decisions.iter().any(|d| d["session"].is_string()
+            && nonempty(&d["report"]["candidates"])
+            && nonempty(&d["report"]["predicted"])),
+        "a negotiated decision shows its candidates and predicted peer paths"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]

@@ -19,6 +19,11 @@ fn check(dir: &Path) -> bool {
         .expect("bash runs");
     let err = String::from_utf8_lossy(&out.stderr);
     if out.status.code() == Some(77) {
+        // CI installs chromium and sets this, so there the check cannot pass by skipping.
+        assert!(
+            std::env::var_os("CAPE_REQUIRE_CHROMIUM").is_none(),
+            "CAPE_REQUIRE_CHROMIUM is set but chromium is not installed: {err}"
+        );
         eprintln!("skipped: chromium is not installed (apt-get install -y chromium): {err}");
         return false;
     }

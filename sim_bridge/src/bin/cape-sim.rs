@@ -85,11 +85,11 @@ struct RunArgs {
     #[arg(long)]
     agent_bin: Option<PathBuf>,
     /// Start no agents: wait for the fleet's agents to join from elsewhere.
-    #[arg(long, conflicts_with_all = ["in_process", "agent_bin"])]
+    #[arg(long, conflicts_with_all = ["in_process", "agent_bin", "scripted", "method"])]
     no_spawn: bool,
     /// Use scripted stand-in agents that drive straight to their goals and never negotiate
     /// (simulator tests and benchmarks; not CaPE).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "method")]
     scripted: bool,
 }
 
@@ -161,6 +161,13 @@ fn run(args: RunArgs) -> anyhow::Result<i32> {
                 return Ok(e.exit_code());
             }
         };
+        // A method the agents would refuse is bad input too: say so before starting any.
+        if let Some(m) = &args.method {
+            if let Err(e) = m.parse::<cape_agent::Method>() {
+                eprintln!("error: --method: {e}");
+                return Ok(2);
+            }
+        }
         let agents = if args.no_spawn {
             AgentLaunch::External
         } else if args.in_process {
