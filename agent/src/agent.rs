@@ -17,6 +17,7 @@ use crate::guard::{self, Age};
 use crate::net::{DropCounts, Inbound, Link, NetError, INBOUND_CAPACITY};
 use crate::peers::PeerTable;
 use cape_negotiation::backend::{Goal, PeerTrack, Spoken};
+use cape_negotiation::offline;
 use cape_negotiation::{Action, Millis, Negotiator, RoundOutcome, SpeakRequest};
 use cape_planner::collision::World;
 use cape_planner::fleet::Fleet;
@@ -163,6 +164,10 @@ const UNPLACED_WAIT_STEPS: u64 = 10;
 /// How often, in steps, a vehicle whose plan ended short of its goal plans again.
 const REPLAN_STEPS: u64 = 5;
 
+/// Guard holds in a row, for a peer standing in my way while I have the right of way,
+/// after which I plan around it.
+const BLOCKED_REPLAN_HOLDS: u32 = 3;
+
 /// How long, in lockstep, the agent waits for its live peers' poses of a step before it
 /// decides without them.
 const POSE_BARRIER: Duration = Duration::from_millis(10_000);
@@ -272,6 +277,7 @@ pub async fn run_agent(
         deferred_round: None,
         first_by_round: std::collections::HashMap::new(),
         lost_holds: 0,
+        blocked_by: None,
         unplaced: std::collections::BTreeMap::new(),
         pending: None,
         barrier_since: None,
@@ -384,6 +390,9 @@ struct Vehicle {
     /// Steps the guard held the vehicle for a lost peer's grown last pose (in all: a vehicle
     /// edging past a dead one is held, moves, and is held again).
     lost_holds: u32,
+    /// The live peer the guard holds me for although I have the way (it stands in my
+    /// path), and for how many steps in a row; reset when I move.
+    blocked_by: Option<(String, u32)>,
     /// Peers whose liveliness token is known but whose pose is not, with the step their
     /// token appeared: a vehicle cannot keep clear of a peer it cannot place.
     unplaced: std::collections::BTreeMap<AgentId, u64>,
@@ -713,10 +722,15 @@ impl Vehicle {
             members,
             round,
             utterances,
-            lost: self
+            obstacles: self
                 .peers
                 .iter()
-                .filter(|(_, p)| !p.alive)
+                .filter(|(id, p)| {
+                    let in_my_way = self.blocked_by.as_ref().is_some_and(|(peer, n)| {
+                        peer.as_str() == id.as_str() && *n >= BLOCKED_REPLAN_HOLDS
+                    });
+                    !p.alive || in_my_way
+                })
                 .map(|(_, p)| p.pose)
                 .collect(),
         }
@@ -763,12 +777,20 @@ impl Vehicle {
     fn on_round_complete(&mut self, outcome: RoundOutcome) {
         self.report.negotiations += 1;
         self.rounds = outcome.round;
-        // The round's priority order is the right of way between its members (the guard),
-        // the same on every member.
-        if let Some(my_rank) = outcome.rank_of(&self.id) {
-            for (rank, m) in outcome.priority.iter().enumerate() {
-                if *m != self.id {
-                    self.first_by_round.insert(m.to_string(), my_rank < rank);
+        // The round's go order is the right of way between its members (the guard): the
+        // priority order as the members' proposals reordered it, derived from what was said
+        // alike on every member, so the guard lets go first whoever the talk let go first.
+        let priority: Vec<String> = outcome.priority.iter().map(|m| m.to_string()).collect();
+        let cues: Vec<(String, _)> = outcome
+            .utterances
+            .iter()
+            .map(|u| (u.speaker.to_string(), offline::parse_utterance(&u.text)))
+            .collect();
+        let order = offline::instruction::go_order(&priority, &cues);
+        if let Some(my_rank) = order.iter().position(|m| *m == self.id.as_str()) {
+            for (rank, m) in order.iter().enumerate() {
+                if *m != self.id.as_str() {
+                    self.first_by_round.insert(m.clone(), my_rank < rank);
                 }
             }
         }
@@ -1095,6 +1117,7 @@ impl Vehicle {
         match verdict {
             Ok(()) => {
                 self.expect = Some(target);
+                self.blocked_by = None;
                 (
                     Motion::Waypoint {
                         x: next.x,
@@ -1108,6 +1131,20 @@ impl Vehicle {
             Err(b) => {
                 tracing::info!(id = %self.id, step = s.step, %b, "holding");
                 let for_lost = self.peers.get(&b.peer).is_some_and(|p| !p.alive);
+                if !for_lost && b.rule == guard::PeerRule::Stays {
+                    // I have the way, but the peer stands in it (it waits for me where it
+                    // is, or cannot move): after a few steps, plan around it as an obstacle.
+                    let holds = match self.blocked_by.take() {
+                        Some((peer, n)) if peer == b.peer => n + 1,
+                        _ => 1,
+                    };
+                    self.blocked_by = Some((b.peer.clone(), holds));
+                    if holds == BLOCKED_REPLAN_HOLDS && !self.planning {
+                        tracing::info!(id = %self.id, peer = %b.peer, "planning around a peer standing in my way");
+                        let members = vec![self.id.to_string()];
+                        self.start_round(None, vec![], members, self.rounds);
+                    }
+                }
                 if for_lost {
                     self.lost_holds += 1;
                     if self.lost_holds == 3 && !self.planning {

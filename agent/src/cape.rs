@@ -235,8 +235,9 @@ pub struct Snapshot {
     pub round: u32,
     /// What was said, in order.
     pub utterances: Vec<Spoken>,
-    /// The last poses of peers whose liveliness was lost: obstacles to plan around.
-    pub lost: Vec<Pose>,
+    /// Peers to plan around as obstacles: the last poses of those whose liveliness was
+    /// lost, and the poses of those standing in my way that the runtime guard held me for.
+    pub obstacles: Vec<Pose>,
 }
 
 impl Snapshot {
@@ -378,7 +379,7 @@ pub fn plan_round(
         .filter(|g| g.goal.is_none())
         .filter_map(|g| situation.pose_of(&g.agent))
         .collect();
-    staying.extend(snap.lost.iter().copied());
+    staying.extend(snap.obstacles.iter().copied());
     let candidates: Vec<Path> = match &snap.my_goal {
         None => vec![vec![snap.my_pose]],
         Some(goal) => {

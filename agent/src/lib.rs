@@ -7,6 +7,7 @@ pub mod agent;
 pub mod body;
 pub mod cape;
 pub mod guard;
+pub mod lifecycle;
 pub mod net;
 pub mod peers;
 pub mod zenoh_config;

@@ -72,7 +72,8 @@ pub trait AgentRunner: Send + Sync + 'static {
 #[derive(Clone)]
 pub enum AgentLaunch {
     /// One child process per vehicle: `<program> run --fleet <fleet.toml> --id <id> --body sim
-    /// --zenoh <cfg> --seed <N> [--method M]`.
+    /// --zenoh <cfg> --seed <N> --stop-on-stdin-close [--method M]`, its stdin a pipe held
+    /// by this process.
     Processes {
         /// The agent binary (`cape-agent`, found next to `cape-sim` by default).
         program: PathBuf,
@@ -410,11 +411,14 @@ impl Children {
                 .arg("--zenoh")
                 .arg(zenoh_file)
                 .arg("--seed")
-                .arg(seed.to_string());
+                .arg(seed.to_string())
+                .arg("--stop-on-stdin-close");
             if let Some(m) = method {
                 cmd.arg("--method").arg(m);
             }
-            cmd.stdin(std::process::Stdio::null())
+            // The child's stdin is a pipe this process holds open (in `Child`): when this
+            // process ends, however it ends, the pipe closes and the agent stops.
+            cmd.stdin(std::process::Stdio::piped())
                 .stdout(file)
                 .stderr(file2)
                 .kill_on_drop(true);

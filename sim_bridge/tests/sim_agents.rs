@@ -1,6 +1,7 @@
 //! Whole episodes with the real agent (`cape_agent`, offline backend) on the shipped parking
 //! lot fleets: in-process (`run_agent` tasks) and as `cape-agent` child processes. Each
-//! succeeds with no collision; the same seed gives the same trace.
+//! succeeds with no collision; the same seed gives the same trace; a simulator killed with
+//! SIGKILL leaves no agent process behind.
 //!
 //! The episodes run one at a time ([`ONE_AT_A_TIME`]): in lockstep what the agents decide
 //! does not depend on timing, but their negotiation turns still have wall-clock deadlines
@@ -154,4 +155,90 @@ async fn the_same_seed_gives_the_same_trace_with_real_agents() {
         panic!("the traces differ from line {}:\n{a}\n{b}", i + 1);
     }
     assert_eq!(traces[0].len(), traces[1].len(), "one trace is longer");
+}
+
+/// The live processes whose parent is `parent` (from `/proc`; zombies count as gone).
+fn children_of(parent: u32) -> Vec<u32> {
+    let mut out = vec![];
+    let Ok(dir) = std::fs::read_dir("/proc") else {
+        return out;
+    };
+    for e in dir.flatten() {
+        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+            continue;
+        };
+        // `pid (comm) state ppid …`: comm may hold spaces, so read after the last ')'.
+        let Some(rest) = stat.rsplit_once(')').map(|(_, r)| r) else {
+            continue;
+        };
+        let mut f = rest.split_whitespace();
+        let (state, ppid) = (f.next(), f.next().and_then(|p| p.parse::<u32>().ok()));
+        if ppid == Some(parent) && state != Some("Z") {
+            out.push(pid);
+        }
+    }
+    out
+}
+
+/// True while `/proc/<pid>` is a live (not zombie) process.
+fn alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|s| {
+            s.rsplit_once(')')
+                .map(|(_, r)| r.trim_start().starts_with('Z'))
+        })
+        .is_some_and(|zombie| !zombie)
+}
+
+#[test]
+fn a_killed_simulator_leaves_no_agent_behind() {
+    if !Path::new("/proc/self/stat").exists() {
+        eprintln!("skipped: no /proc to find child processes in");
+        return;
+    }
+    let _one = ONE_AT_A_TIME.blocking_lock();
+    let agent = cape_agent_bin();
+    let out = temp_dir("orphans");
+    // Real time at step_hz 5: the episode runs for many seconds, long enough to kill it.
+    let mut sim = std::process::Command::new(env!("CARGO_BIN_EXE_cape-sim"))
+        .arg("run")
+        .arg(shipped("parking_lot_3car.toml"))
+        .arg("--realtime")
+        .arg("--agent-bin")
+        .arg(&agent)
+        .arg("--out")
+        .arg(&out)
+        .env("RUST_LOG", "error")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("cape-sim starts");
+    let started = std::time::Instant::now();
+    let agents = loop {
+        let c = children_of(sim.id());
+        if c.len() == 3 {
+            break c;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "three agents never started: {c:?}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    std::thread::sleep(Duration::from_millis(500));
+    sim.kill().expect("SIGKILL"); // no handler can run: only the pipes tell the agents
+    sim.wait().expect("reaped");
+    let killed = std::time::Instant::now();
+    while agents.iter().any(|p| alive(*p)) {
+        assert!(
+            killed.elapsed() < Duration::from_secs(20),
+            "agents outlived the simulator: {:?}",
+            agents.iter().filter(|p| alive(**p)).collect::<Vec<_>>()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
 }

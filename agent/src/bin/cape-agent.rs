@@ -46,6 +46,10 @@ enum Command {
         /// Extra planner seed (the simulator passes the episode's).
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Stop when standard input closes. The launcher gives each agent a pipe it holds
+        /// open, so an agent never outlives a simulator that was killed (even by SIGKILL).
+        #[arg(long)]
+        stop_on_stdin_close: bool,
     },
     /// Send an instruction to an agent; it treats it as communication in its next CaPE round.
     Say {
@@ -134,6 +138,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             zenoh,
             method,
             seed,
+            stop_on_stdin_close,
         } => {
             let fleet = Fleet::load(&fleet).map_err(bad)?;
             let id = AgentId::new(&id).map_err(|e| bad(format!("--id {id:?}: {e}")))?;
@@ -158,16 +163,25 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
                 seed,
                 clock: None,
             };
-            let report =
-                run_agent(opts, session, shutdown_signal())
-                    .await
-                    .map_err(|e| match e {
-                        cape_agent::AgentError::UnknownAgent { .. }
-                        | cape_agent::AgentError::BadFleetName(..)
-                        | cape_agent::AgentError::Language(_)
-                        | cape_agent::AgentError::Negotiation(_) => bad(e),
-                        other => anyhow::Error::new(other),
-                    })?;
+            let shutdown = async move {
+                if stop_on_stdin_close {
+                    tokio::select! {
+                        () = shutdown_signal() => {}
+                        () = cape_agent::lifecycle::stdin_closed() => tracing::info!("standard input closed: stopping"),
+                    }
+                } else {
+                    shutdown_signal().await;
+                }
+            };
+            let report = run_agent(opts, session, shutdown)
+                .await
+                .map_err(|e| match e {
+                    cape_agent::AgentError::UnknownAgent { .. }
+                    | cape_agent::AgentError::BadFleetName(..)
+                    | cape_agent::AgentError::Language(_)
+                    | cape_agent::AgentError::Negotiation(_) => bad(e),
+                    other => anyhow::Error::new(other),
+                })?;
             tracing::info!(
                 id = %report.id,
                 outcome = ?report.outcome,

@@ -395,6 +395,16 @@ pub fn routes_conflict(a: &[Point], b: &[Point], threshold: f64) -> bool {
     false
 }
 
+/// True when a vehicle standing at `at` is in the way of `route` (points in time order):
+/// the route passes closer than `threshold` to it, beyond the route's first point (where its
+/// owner stands now, beside whoever is near).
+pub fn stands_in_the_way(route: &[Point], at: &Point, threshold: f64) -> bool {
+    route
+        .windows(2)
+        .skip(1)
+        .any(|w| segment_distance(at, at, &w[0], &w[1]) < threshold)
+}
+
 /// Distance between two segments.
 fn segment_distance(a0: &Point, a1: &Point, b0: &Point, b1: &Point) -> f64 {
     use cape_planner::collision::{point_segment_distance, segments_intersect};
@@ -499,6 +509,15 @@ mod tests {
         assert!(c.go && !c.waits());
         let c = parse_instruction("", "car_2", &names);
         assert_eq!(c, InstructionCues::default());
+    }
+
+    #[test]
+    fn standing_in_a_route() {
+        let route: Vec<Point> = (0..6).map(|i| Point::new(150.0 * i as f64, 0.0)).collect();
+        assert!(stands_in_the_way(&route, &Point::new(600.0, 100.0), 320.0));
+        assert!(!stands_in_the_way(&route, &Point::new(600.0, 400.0), 320.0));
+        // Beside the route's owner, not ahead of it: not in its way.
+        assert!(!stands_in_the_way(&route, &Point::new(-200.0, 0.0), 320.0));
     }
 
     #[test]

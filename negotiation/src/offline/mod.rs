@@ -345,11 +345,26 @@ impl LanguageBackend for OfflineBackend {
                 continue;
             }
             let r = self.shared_route(s, &cm, m);
-            if instruction::routes_conflict(&my_route, &r, threshold) {
-                in_way.push(m.clone());
-                if rank < my_rank {
-                    in_way_before.push(m.clone());
-                }
+            if !instruction::routes_conflict(&my_route, &r, threshold) {
+                continue;
+            }
+            in_way.push(m.clone());
+            // Waiting where I stand cannot let a peer by whose way I stand in (and whose
+            // spot is not on my way): I go first, clearing it, whatever the order says; and
+            // the other way round, I wait for a later peer that stands in my way (unless it
+            // is staying there: waiting for it would be forever).
+            let theirs_blocked = instruction::stands_in_the_way(&r, &s.my_pose.point(), threshold);
+            let mine_blocked = s
+                .pose_of(m)
+                .is_some_and(|p| instruction::stands_in_the_way(&my_route, &p.point(), threshold));
+            let going = r.len() > 1;
+            let before = match (theirs_blocked, mine_blocked) {
+                (true, false) if going => false,
+                (false, true) if going => true,
+                _ => rank < my_rank,
+            };
+            if before {
+                in_way_before.push(m.clone());
             }
         }
         let proposal = if s.my_goal.is_none() {

@@ -64,6 +64,9 @@ struct Args {
     /// Publish one decision at step 0.
     #[arg(long)]
     decision: bool,
+    /// Stop when standard input closes (the launcher's pipe), as `cape-agent` does.
+    #[arg(long)]
+    stop_on_stdin_close: bool,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -95,8 +98,12 @@ fn main() -> anyhow::Result<()> {
         let session = zenoh::open(config)
             .await
             .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
-        let report = run_scripted(fleet, id, session.clone(), script, async {
-            let _ = tokio::signal::ctrl_c().await;
+        let watch_stdin = a.stop_on_stdin_close;
+        let report = run_scripted(fleet, id, session.clone(), script, async move {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                () = cape_agent::lifecycle::stdin_closed(), if watch_stdin => {}
+            }
         })
         .await?;
         tracing::info!(answered = report.answered, "scripted agent done");
