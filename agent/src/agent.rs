@@ -677,7 +677,7 @@ impl Vehicle {
             // poses: wait for all of them before speaking or planning.
             if self.lockstep
                 && matches!(action, Action::Speak(_) | Action::RoundComplete(_))
-                && !self.at_barrier()
+                && !self.may_speak_or_plan()
             {
                 self.deferred.push(action);
                 continue;
@@ -825,7 +825,7 @@ impl Vehicle {
             }
             return;
         }
-        if self.lockstep && !self.at_barrier() {
+        if self.lockstep && !self.may_speak_or_plan() {
             // In lockstep a plan must be a function of the step's poses: start it once they
             // are all in. A negotiated round is not displaced by a replan of my own.
             if session.is_some() || self.deferred_round.as_ref().is_none_or(|d| d.0.is_none()) {
@@ -940,7 +940,7 @@ impl Vehicle {
     /// arrived. Between two steps it may: sessions open only at a barrier, and the opener
     /// holds its step until the round is done, so the next step cannot begin meanwhile and
     /// the agent's view is the last step's, whole.
-    fn at_barrier(&self) -> bool {
+    fn may_speak_or_plan(&self) -> bool {
         self.pending.is_none_or(|s| self.poses_in(s.step))
     }
 

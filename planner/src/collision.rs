@@ -1058,6 +1058,36 @@ impl ClearanceGrid {
     }
 }
 
+/// How fast the gap between two stepping footprints can change, per unit of step fraction:
+/// each footprint point moves at most its centre's speed plus circumradius × turn (radians).
+/// The Lipschitz bound of [`step_separation`] and [`step_clear`].
+fn gap_rate(fa: &Footprint, a0: &Pose, a1: &Pose, fb: &Footprint, b0: &Pose, b1: &Pose) -> f64 {
+    let turn = |p: &Pose, q: &Pose| {
+        crate::geom::angle_diff_deg(q.theta, p.theta)
+            .abs()
+            .to_radians()
+    };
+    a0.distance(a1)
+        + fa.circumradius() * turn(a0, a1)
+        + b0.distance(b1)
+        + fb.circumradius() * turn(b0, b1)
+}
+
+/// The gap between two footprints at fraction `t` of their step, each by the motion model.
+fn gap_at_fraction(
+    fa: &Footprint,
+    a0: &Pose,
+    a1: &Pose,
+    fb: &Footprint,
+    b0: &Pose,
+    b1: &Pose,
+    t: f64,
+) -> f64 {
+    let pa = fa.corners(&a0.lerp(a1, t));
+    let pb = fb.corners(&b0.lerp(b1, t));
+    polygon_distance(&pa, &pb, true)
+}
+
 /// The smallest gap between two vehicles' footprints while both move through one step at
 /// the same time, `a0 → a1` and `b0 → b1`, each by the motion model. 0 when they touch or
 /// overlap at any moment of the step.
@@ -1080,21 +1110,8 @@ pub fn step_separation(
     if lower >= FAR_GAP {
         return lower;
     }
-    // How fast the gap can change, per unit of step fraction: each footprint point moves at
-    // most its centre's speed plus radius × turn rate.
-    let speed = a0.distance(a1)
-        + ra * crate::geom::angle_diff_deg(a1.theta, a0.theta)
-            .abs()
-            .to_radians()
-        + b0.distance(b1)
-        + rb * crate::geom::angle_diff_deg(b1.theta, b0.theta)
-            .abs()
-            .to_radians();
-    let gap_at = |t: f64| {
-        let pa = fa.corners(&a0.lerp(a1, t));
-        let pb = fb.corners(&b0.lerp(b1, t));
-        polygon_distance(&pa, &pb, true)
-    };
+    let speed = gap_rate(fa, a0, a1, fb, b0, b1);
+    let gap_at = |t: f64| gap_at_fraction(fa, a0, a1, fb, b0, b1, t);
     if speed < 1e-12 {
         return gap_at(0.0);
     }
@@ -1156,23 +1173,11 @@ pub fn step_clear(
     if centre_min_distance(a0, a1, b0, b1) - fa.circumradius() - fb.circumradius() >= threshold {
         return true;
     }
-    let turn = |p: &Pose, q: &Pose| {
-        crate::geom::angle_diff_deg(q.theta, p.theta)
-            .abs()
-            .to_radians()
-    };
-    let speed = a0.distance(a1)
-        + fa.circumradius() * turn(a0, a1)
-        + b0.distance(b1)
-        + fb.circumradius() * turn(b0, b1);
+    let speed = gap_rate(fa, a0, a1, fb, b0, b1);
     if !speed.is_finite() {
         return false;
     }
-    let gap_at = |t: f64| {
-        let pa = fa.corners(&a0.lerp(a1, t));
-        let pb = fb.corners(&b0.lerp(b1, t));
-        polygon_distance(&pa, &pb, true)
-    };
+    let gap_at = |t: f64| gap_at_fraction(fa, a0, a1, fb, b0, b1, t);
     // False for NaN: a gap that cannot be measured is not proven clear.
     let at_least = |v: f64| v >= threshold;
     let (g0, g1) = (gap_at(0.0), gap_at(1.0));
