@@ -593,9 +593,10 @@ impl Vehicle {
                 .submit_utterance(&session, turn, &text, self.now())
             {
                 Ok(actions) => actions,
-                Err(e) => {
-                    tracing::info!(%session, error = %e, "utterance not sent");
-                    vec![]
+                Err(refused) => {
+                    tracing::info!(%session, error = %refused.error, "utterance not sent");
+                    // The deadline that made it late may have ended the round.
+                    refused.actions
                 }
             },
             JobDone::Round {

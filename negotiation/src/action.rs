@@ -157,3 +157,16 @@ pub enum SubmitError {
         mine: u32,
     },
 }
+
+/// A refused [`submit_utterance`](crate::Negotiator::submit_utterance): why, and the actions
+/// the call produced anyway. Deadlines are processed before the utterance is judged, so a
+/// late utterance can be the call that ends the round: its [`Action::RoundComplete`] is in
+/// `actions` and must be carried out like any other.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{error}")]
+pub struct Refused {
+    /// Why nothing was sent.
+    pub error: SubmitError,
+    /// What the deadlines processed on the way produced.
+    pub actions: Vec<Action>,
+}

@@ -122,7 +122,9 @@ pub mod offline;
 pub mod rules;
 pub mod time;
 
-pub use action::{AbandonReason, Action, IgnoreReason, RoundOutcome, SpeakRequest, SubmitError};
+pub use action::{
+    AbandonReason, Action, IgnoreReason, Refused, RoundOutcome, SpeakRequest, SubmitError,
+};
 pub use config::{Config, ConfigError};
 pub use negotiator::Negotiator;
 pub use time::Millis;

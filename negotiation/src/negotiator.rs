@@ -7,7 +7,9 @@ use cape_protocol::{
     SessionOpen, Utterance, MAX_TEXT_BYTES, PROTOCOL_VERSION,
 };
 
-use crate::action::{AbandonReason, Action, IgnoreReason, RoundOutcome, SpeakRequest, SubmitError};
+use crate::action::{
+    AbandonReason, Action, IgnoreReason, Refused, RoundOutcome, SpeakRequest, SubmitError,
+};
 use crate::config::{Config, ConfigError};
 use crate::rules;
 use crate::time::Millis;
@@ -313,31 +315,43 @@ impl Negotiator {
     ///
     /// Text longer than [`MAX_TEXT_BYTES`] is cut at a character boundary. Deadlines are
     /// processed first, so an utterance after this agent's deadline is refused with
-    /// [`SubmitError::Late`] and nothing is sent.
+    /// [`SubmitError::Late`] (or `NotInSession`, when the deadline ended the round) and
+    /// nothing is sent; what processing the deadlines produced comes back in the
+    /// [`Refused`], never lost.
     pub fn submit_utterance(
         &mut self,
         session: &SessionId,
         turn: u32,
         text: &str,
         now: Millis,
-    ) -> Result<Vec<Action>, SubmitError> {
+    ) -> Result<Vec<Action>, Refused> {
         let now = self.clock(now);
         let mut actions = self.poll(now);
         let me = self.me.clone();
-        let not_in = || SubmitError::NotInSession {
-            session: session.clone(),
+        let judged = match self.session.as_mut().filter(|s| s.open.session == *session) {
+            None => Err(SubmitError::NotInSession {
+                session: session.clone(),
+            }),
+            Some(s) => match s.open.turn_of(&me) {
+                None => Err(SubmitError::NotInSession {
+                    session: session.clone(),
+                }),
+                Some(mine) => {
+                    let current = u32::try_from(s.turn).unwrap_or(u32::MAX);
+                    if turn != mine || current < mine {
+                        Err(SubmitError::NotYourTurn { current, mine })
+                    } else if current > mine || s.heard.contains_key(&mine) {
+                        Err(SubmitError::Late { mine })
+                    } else {
+                        Ok((s, mine))
+                    }
+                }
+            },
         };
-        let Some(s) = self.session.as_mut().filter(|s| s.open.session == *session) else {
-            return Err(not_in());
+        let (s, mine) = match judged {
+            Ok(v) => v,
+            Err(error) => return Err(Refused { error, actions }),
         };
-        let mine = s.open.turn_of(&me).ok_or_else(not_in)?;
-        let current = u32::try_from(s.turn).unwrap_or(u32::MAX);
-        if turn != mine || current < mine {
-            return Err(SubmitError::NotYourTurn { current, mine });
-        }
-        if current > mine || s.heard.contains_key(&mine) {
-            return Err(SubmitError::Late { mine });
-        }
         let mut text = text.to_owned();
         if text.len() > MAX_TEXT_BYTES {
             let mut cut = MAX_TEXT_BYTES;

@@ -93,7 +93,8 @@ fn submit_errors() {
     let (_, open) = joined();
     let sid = open.session.clone();
     assert_eq!(
-        n.submit_utterance(&sid, 0, "hi", Millis(0)),
+        n.submit_utterance(&sid, 0, "hi", Millis(0))
+            .map_err(|r| r.error),
         Err(SubmitError::NotInSession {
             session: sid.clone()
         })
@@ -103,11 +104,13 @@ fn submit_errors() {
     let mine = open.turn_of(&id("car_2")).unwrap();
     assert_eq!(mine, 2, "this arrangement: car_2 speaks last");
     assert_eq!(
-        n.submit_utterance(&sid, mine, "too early", Millis(1)),
+        n.submit_utterance(&sid, mine, "too early", Millis(1))
+            .map_err(|r| r.error),
         Err(SubmitError::NotYourTurn { current: 0, mine })
     );
     assert_eq!(
-        n.submit_utterance(&sid, 0, "not my turn", Millis(1)),
+        n.submit_utterance(&sid, 0, "not my turn", Millis(1))
+            .map_err(|r| r.error),
         Err(SubmitError::NotYourTurn { current: 0, mine })
     );
     // The two earlier turns pass in silence; ours runs until 6000.
@@ -119,13 +122,24 @@ fn submit_errors() {
 
     let (mut n, _) = joined();
     n.tick(Millis(4000));
-    // Late: a tick after the deadline ends the round, so the session is gone too.
+    // Late: the deadline, processed first, ends the round, so the session is gone too;
+    // the round's end comes back with the refusal (a caller that dropped it would wait
+    // for a round that already ended).
+    let refused = n
+        .submit_utterance(&sid, mine, "too late", Millis(6000))
+        .unwrap_err();
     assert_eq!(
-        n.submit_utterance(&sid, mine, "too late", Millis(6000)),
-        Err(SubmitError::NotInSession {
+        refused.error,
+        SubmitError::NotInSession {
             session: sid.clone()
-        })
+        }
     );
+    assert!(
+        matches!(&refused.actions[..], [.., Action::RoundComplete(o)] if o.session == sid),
+        "{:?}",
+        refused.actions
+    );
+    assert!(n.tick(Millis(6001)).is_empty(), "reported once");
 }
 
 #[test]
@@ -154,7 +168,8 @@ fn speaking_publishes_and_cannot_repeat() {
     assert_eq!(u.turn, mine);
     assert!(u.text.len() <= cape_protocol::MAX_TEXT_BYTES && u.text.chars().all(|c| c == 'é'));
     assert!(matches!(
-        n.submit_utterance(&open.session, mine, "again", Millis(t + 1)),
+        n.submit_utterance(&open.session, mine, "again", Millis(t + 1))
+            .map_err(|r| r.error),
         Err(SubmitError::Late { .. }) | Err(SubmitError::NotInSession { .. })
     ));
 }
@@ -214,7 +229,8 @@ fn catch_up_can_skip_this_agents_own_turn() {
     assert_eq!(o.utterances.len(), 1);
     assert_eq!(o.skipped, [id("car_3"), id("car_1")]);
     assert!(matches!(
-        n.submit_utterance(&open.session, 0, "too late", Millis(6)),
+        n.submit_utterance(&open.session, 0, "too late", Millis(6))
+            .map_err(|r| r.error),
         Err(SubmitError::NotInSession { .. })
     ));
 }

@@ -289,10 +289,11 @@ impl Bus {
                     .submit_utterance(&session, turn, &text, self.now)
                 {
                     Ok(acts) => self.handle(&who, acts),
-                    Err(e) => {
+                    Err(refused) => {
                         self.trace
-                            .push(format!("{} {who} submit refused: {e}", self.now.0));
+                            .push(format!("{} {who} submit refused: {refused}", self.now.0));
                         self.agents.get_mut(&who).unwrap().late_submits += 1;
+                        self.handle(&who, refused.actions);
                     }
                 }
                 self.deliver();
