@@ -483,7 +483,14 @@ impl Vehicle {
     /// of the pose barrier.
     fn wake_deadline(&self) -> Option<Millis> {
         let at = |t: Instant| Millis(t.duration_since(self.started).as_millis() as u64);
-        let barrier = self.barrier_since.map(|t| at(t + POSE_BARRIER));
+        // Once the barrier has run out it is no reason to wake: what the agent then waits
+        // for (a round, a plan) comes as an event, and a deadline in the past would spin
+        // the loop until it does.
+        let barrier = self
+            .barrier_since
+            .map(|t| t + POSE_BARRIER)
+            .filter(|end| *end > Instant::now())
+            .map(at);
         let announce = match (self.lockstep, self.announced_at) {
             (true, Some(t)) => Some(at(t + REANNOUNCE)),
             _ => None,

@@ -253,11 +253,89 @@ impl Observer {
 /// 2-core machine would slow each other into timeouts.
 static ONE_FLEET_AT_A_TIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
+/// How long a fleet may live before the test is taken as hung. Every await in a test is
+/// bounded by [`TIMEOUT`], but a timeout needs the runtime's timer, and a thread stuck in a
+/// synchronous call (a Zenoh close that never returns, a deadlock) can stop that too: the
+/// watchdog is a plain thread, so it fires whatever the runtime is doing, says which test
+/// and what the fleet had done, and aborts the test binary rather than let CI wait out
+/// its own limit.
+pub const FLEET_WATCHDOG: Duration = Duration::from_secs(600);
+
+/// The watchdog of one fleet: disarmed when dropped (the fleet stopped, or the test
+/// failed and unwound).
+struct Watchdog {
+    disarmed: Arc<(Mutex<bool>, std::sync::Condvar)>,
+}
+
+impl Watchdog {
+    fn arm(test: String, seen: Arc<Mutex<Seen>>, clock: StepClock) -> Watchdog {
+        let disarmed = Arc::new((Mutex::new(false), std::sync::Condvar::new()));
+        let d = disarmed.clone();
+        let started = Instant::now();
+        std::thread::spawn(move || {
+            let (flag, cv) = &*d;
+            let mut off = flag
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            while !*off {
+                let left = FLEET_WATCHDOG.saturating_sub(started.elapsed());
+                if left.is_zero() {
+                    break;
+                }
+                off = cv
+                    .wait_timeout(off, left)
+                    .unwrap_or_else(std::sync::PoisonError::into_inner)
+                    .0;
+            }
+            if *off {
+                return;
+            }
+            // Straight to the file descriptor: the test harness captures `eprintln!`, and
+            // its capture is lost when the process aborts.
+            use std::io::Write;
+            let what = match seen.try_lock() {
+                Ok(s) => format!(
+                    "{} poses, {} session messages, {} decisions; last poses {:?}",
+                    s.poses.len(),
+                    s.sessions.len(),
+                    s.decisions.len(),
+                    s.latest
+                ),
+                Err(_) => "the observer's lock is held".to_string(),
+            };
+            let _ = writeln!(
+                std::io::stderr(),
+                "watchdog: test {test} still running after {FLEET_WATCHDOG:?}; {what}"
+            );
+            // (The clock's lock last: if that is what is stuck, the line above is out.)
+            let _ = writeln!(
+                std::io::stderr(),
+                "watchdog: clock at step {} with {} bodies; aborting",
+                clock.step(),
+                clock.bodies()
+            );
+            std::process::abort();
+        });
+        Watchdog { disarmed }
+    }
+}
+
+impl Drop for Watchdog {
+    fn drop(&mut self) {
+        let (flag, cv) = &*self.disarmed;
+        *flag
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = true;
+        cv.notify_all();
+    }
+}
+
 /// A fleet of in-process agents with kinematic bodies, each on its own Zenoh session, all
 /// connected to one hub, plus an observer on the hub. The bodies step on one test clock
 /// ([`StepClock`]): a step ends when every vehicle has been commanded, so what the vehicles
 /// do does not depend on how fast or loaded the machine is.
 pub struct InProcessFleet {
+    _watchdog: Watchdog,
     _turn: tokio::sync::MutexGuard<'static, ()>,
     /// The fleet.
     pub fleet: Arc<Fleet>,
@@ -322,14 +400,20 @@ impl InProcessFleet {
         )
         .await;
         let (stop, _) = tokio::sync::watch::channel(false);
+        let clock = StepClock::paused(TEST_STEP_DEADLINE);
+        let test = std::thread::current()
+            .name()
+            .unwrap_or("(unnamed)")
+            .to_string();
         let mut this = InProcessFleet {
+            _watchdog: Watchdog::arm(test, observer.seen.clone(), clock.clone()),
             _turn: turn,
             fleet: fleet.clone(),
             observer,
             hub,
             endpoints,
             stop,
-            clock: StepClock::paused(TEST_STEP_DEADLINE),
+            clock,
             agents: vec![],
         };
         let all: Vec<String> = fleet.agents.iter().map(|a| a.id.clone()).collect();

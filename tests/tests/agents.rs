@@ -12,8 +12,10 @@ use cape_protocol::{encode, AgentId, SessionMsg, PROTOCOL_VERSION};
 use cape_tests::{fleet_configs, pose_key, within, InProcessFleet, Seen};
 use std::time::Duration;
 
-/// Generous: an episode takes a few seconds; a loaded CI machine may take several times that.
-const EPISODE: Duration = Duration::from_secs(120);
+/// Generous: an episode takes a few seconds, but each round with a silent member waits
+/// out its turn deadline (5 s in lockstep) on the wall clock, and a loaded CI machine runs
+/// the rest several times slower. (Below the harness's watchdog, `FLEET_WATCHDOG`.)
+const EPISODE: Duration = Duration::from_secs(300);
 
 /// A shipped fleet file with its bodies stepping at 20 Hz, or an inline fleet.
 fn fleet(file: &str, agents: Option<&str>) -> Fleet {
@@ -52,25 +54,30 @@ fn utterances(seen: &Seen, session: &cape_protocol::SessionId) -> Vec<cape_proto
         .collect()
 }
 
-/// Checks every completed session: members agree, utterances come in turn order, each
-/// from the member whose turn it is.
+/// Checks every session: members agree, each utterance comes from the member whose turn it
+/// is, and no turn is spoken twice. (Arrival order at the observer is not checked: Zenoh
+/// orders each publisher's messages, not several publishers' against each other, and a turn
+/// skipped at its deadline lets the next speaker go before a late one is heard.)
 fn assert_sessions_well_formed(seen: &Seen) {
     for open in opens(seen) {
         let us = utterances(seen, &open.session);
-        let mut last_turn = None;
+        let mut turns = std::collections::BTreeSet::new();
         for u in &us {
-            let speaker = &open.turn_order[u.turn as usize];
+            let speaker = open.turn_order.get(u.turn as usize);
             assert_eq!(
-                &u.id, speaker,
+                Some(&u.id),
+                speaker,
                 "turn {} of {} spoken by {}",
-                u.turn, open.session, u.id
+                u.turn,
+                open.session,
+                u.id
             );
             assert!(
-                last_turn < Some(u.turn),
-                "turns out of order in {}",
+                turns.insert(u.turn),
+                "turn {} of {} spoken twice",
+                u.turn,
                 open.session
             );
-            last_turn = Some(u.turn);
             assert!(!u.text.trim().is_empty());
         }
         let mut sorted = open.turn_order.clone();
@@ -182,7 +189,7 @@ async fn a_peer_that_never_answers() {
     let mute = cape_tests::open_peer(&run.endpoints).await;
     let fid = cape_protocol::FleetId::new(&fleet_name).expect("fleet");
     let id = AgentId::new("car_2").expect("id");
-    let _token = within(
+    let token = within(
         "token",
         mute.liveliness()
             .declare_token(cape_protocol::keys::alive(&fid, &id)),
@@ -209,7 +216,11 @@ async fn a_peer_that_never_answers() {
     run.wait_for_goals(&["car_1"], EPISODE).await;
     let sessions = run.observer.with(opens);
     let _ = stop.0.send(true);
-    let _ = announcer.await;
+    let _ = within("announcer", announcer).await;
+    // The silent peer leaves before the fleet stops (its session closed while the hub it
+    // came through is still up).
+    drop(token);
+    let _ = within("mute close", mute.close()).await;
     run.stop().await;
     assert!(
         sessions
@@ -226,8 +237,6 @@ async fn hostile_publishers_are_dropped_and_counted() {
     let run = InProcessFleet::start_paused(f, &["car_1"], Method::Cape).await;
     let foreign = cape_tests::open_peer(&run.endpoints).await;
     let key = pose_key(&fleet_name, "intruder");
-    // Give the subscriptions time to meet before sending.
-    tokio::time::sleep(Duration::from_millis(500)).await;
     let spoof = cape_protocol::Pose::new(AgentId::new("car_9").expect("id"), 1, 1300.0, 905.0, 0.0);
     let mut bad_version = serde_json::to_value(cape_protocol::Pose::new(
         AgentId::new("intruder").expect("id"),
@@ -238,31 +247,53 @@ async fn hostile_publishers_are_dropped_and_counted() {
     ))
     .expect("json");
     bad_version["v"] = serde_json::json!(PROTOCOL_VERSION + 1);
-    let oversized = vec![b' '; cape_protocol::MAX_MESSAGE_BYTES + 10];
-    for _ in 0..3 {
-        within("put", foreign.put(&key, "{not json"))
-            .await
-            .expect("put");
-        within("put", foreign.put(&key, bad_version.to_string()))
-            .await
-            .expect("put");
-        within("put", foreign.put(&key, oversized.clone()))
-            .await
-            .expect("put");
-        within("put", foreign.put(&key, encode(&spoof)))
-            .await
-            .expect("put");
-    }
+    let batch: Vec<Vec<u8>> = vec![
+        b"{not json".to_vec(),
+        bad_version.to_string().into_bytes(),
+        vec![b' '; cape_protocol::MAX_MESSAGE_BYTES + 10],
+        encode(&spoof),
+    ];
+    // The foreign node keeps sending, before the start and all through the episode, so
+    // the agent meets garbage while it negotiates and drives, and no fixed wait has to
+    // guess when the Zenoh routes between the two are complete. Puts block rather than
+    // drop when the link is congested: every one that is sent reaches the agent.
+    let (stop_tx, mut stop_rx) = tokio::sync::watch::channel(false);
+    let sender = {
+        let foreign = foreign.clone();
+        tokio::spawn(async move {
+            let mut batches = 0u32;
+            while !*stop_rx.borrow() {
+                for payload in &batch {
+                    within(
+                        "put",
+                        foreign
+                            .put(&key, payload.clone())
+                            .congestion_control(zenoh::qos::CongestionControl::Block),
+                    )
+                    .await
+                    .expect("put");
+                }
+                batches += 1;
+                tokio::select! {
+                    _ = tokio::time::sleep(Duration::from_millis(100)) => {}
+                    _ = stop_rx.changed() => {}
+                }
+            }
+            batches
+        })
+    };
     run.go().await;
     run.wait_for_goals(&["car_1"], EPISODE).await;
-    // Parked at its goal, car_1 keeps running until stopped: give the last of the hostile
-    // messages time to arrive (the test clock lets it finish faster than they travel).
-    tokio::time::sleep(Duration::from_secs(1)).await;
+    // Parked at its goal, car_1 keeps listening until stopped: a few more batches.
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let _ = stop_tx.send(true);
+    let batches = within("hostile sender", sender).await.expect("sender");
     let reports = run.stop().await;
     let d = reports["car_1"].drops;
+    eprintln!("{batches} hostile batches sent; car_1 dropped {d:?}");
     assert!(d.malformed >= 3, "{d:?}");
     assert!(d.unknown_version >= 3, "{d:?}");
     assert!(d.oversized >= 3, "{d:?}");
     assert!(d.spoofed >= 3, "{d:?}");
-    let _ = foreign.close().await;
+    let _ = within("foreign close", foreign.close()).await;
 }
