@@ -173,7 +173,7 @@ const BLOCKED_REPLAN_HOLDS: u32 = 3;
 const POSE_BARRIER: Duration = Duration::from_millis(10_000);
 
 /// How often, waiting at the pose barrier, a vehicle announces its pose again.
-const REANNOUNCE: Duration = Duration::from_millis(200);
+const REANNOUNCE: Duration = Duration::from_millis(50);
 
 /// A negotiation turn's deadline in lockstep, ms (live mode: the negotiator's default).
 const LOCKSTEP_TURN_MS: u64 = 5_000;
@@ -235,19 +235,21 @@ pub async fn run_agent(
     };
     let negotiator = Negotiator::new(opts.id.clone(), negotiation)?;
 
-    let (tx, rx) = mpsc::channel(INBOUND_CAPACITY);
-    let mut link = Link::with_session(session, fleet_id, opts.id.clone(), tx).await?;
     let world = Arc::new(World::new(&fleet.map, fleet.vehicle));
     {
         let (w, l) = (world.clone(), languages.clone());
         // Per-map preparation off the async threads (the clearance grid, the cost-to-go
-        // fields), so the first plan does not pay for it.
+        // fields), so the first plan does not pay for it; before the link declares this
+        // agent alive, so alive means ready (the simulator starts the clock when every
+        // agent is alive).
         let _ = tokio::task::spawn_blocking(move || {
             w.prepare();
             l.prepare(&w);
         })
         .await;
     }
+    let (tx, rx) = mpsc::channel(INBOUND_CAPACITY);
+    let mut link = Link::with_session(session, fleet_id, opts.id.clone(), tx).await?;
     let goal_place = spec.goal_place(&fleet.map);
     let my_goal = Goal {
         pose: spec.goal_pose,
@@ -310,20 +312,29 @@ pub async fn run_agent(
     };
     tracing::info!(id = %agent.id, start = ?spec.start_pose, goal = ?spec.goal_pose, method = %opts.method, "agent up");
 
-    let result = match opts.body {
-        BodyKind::Kinematic => {
-            let body = match &opts.clock {
-                Some(clock) => KinematicBody::on_clock(spec.start_pose, &fleet.vehicle, clock),
-                None => KinematicBody::new(spec.start_pose, &fleet.vehicle, fleet.world.step_hz),
-            };
-            agent.drive(body, &link, rx, jobs_rx, shutdown).await
-        }
-        BodyKind::Sim => match link.sim_wiring().await {
-            Ok((inputs, publisher)) => {
+    // The body's keys before the liveliness token: the simulator ticks once every agent
+    // is alive, and a tick sent before this agent listens would wait out a re-announce.
+    let sim_wiring = match opts.body {
+        BodyKind::Sim => Some(link.sim_wiring().await),
+        BodyKind::Kinematic => None,
+    };
+    let result = match link.declare_alive().await {
+        Err(e) => Err(AgentError::Net(e)),
+        Ok(()) => match sim_wiring {
+            None => {
+                let body = match &opts.clock {
+                    Some(clock) => KinematicBody::on_clock(spec.start_pose, &fleet.vehicle, clock),
+                    None => {
+                        KinematicBody::new(spec.start_pose, &fleet.vehicle, fleet.world.step_hz)
+                    }
+                };
+                agent.drive(body, &link, rx, jobs_rx, shutdown).await
+            }
+            Some(Ok((inputs, publisher))) => {
                 let body = SimBody::new(opts.id.clone(), inputs, publisher);
                 agent.drive(body, &link, rx, jobs_rx, shutdown).await
             }
-            Err(e) => Err(AgentError::Net(e)),
+            Some(Err(e)) => Err(AgentError::Net(e)),
         },
     };
     let actions = agent.negotiator.abort(agent.now());

@@ -138,7 +138,7 @@ pub struct Link {
     session: zenoh::Session,
     fleet: FleetId,
     me: AgentId,
-    _token: zenoh::liveliness::LivelinessToken,
+    _token: Option<zenoh::liveliness::LivelinessToken>,
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
     pose_pub: zenoh::pubsub::Publisher<'static>,
     log_pub: zenoh::pubsub::Publisher<'static>,
@@ -156,10 +156,14 @@ impl Link {
         tx: mpsc::Sender<Inbound>,
     ) -> Result<Link, NetError> {
         let session = zenoh::open(config).await.map_err(zerr)?;
-        Link::with_session(session, fleet, me, tx).await
+        let mut link = Link::with_session(session, fleet, me, tx).await?;
+        link.declare_alive().await?;
+        Ok(link)
     }
 
-    /// As [`Link::open`], on a session the caller opened.
+    /// As [`Link::open`], on a session the caller opened, without the liveliness token:
+    /// the caller wires the rest (a [`crate::body::SimBody`]'s keys) and then calls
+    /// [`declare_alive`](Self::declare_alive).
     pub async fn with_session(
         session: zenoh::Session,
         fleet: FleetId,
@@ -242,7 +246,8 @@ impl Link {
             .await
             .map_err(zerr)?;
 
-        // Liveliness last: once others see the token, this agent is listening.
+        // Others' liveliness (this agent's own token comes with `declare_alive`, once the
+        // body is wired too).
         let (f, m, t, d) = (fleet.clone(), me.clone(), tx.clone(), drops.clone());
         subscribers.push(
             session
@@ -267,22 +272,32 @@ impl Link {
                 .await
                 .map_err(zerr)?,
         );
-        let token = session
-            .liveliness()
-            .declare_token(keys::alive(&fleet, &me))
-            .await
-            .map_err(zerr)?;
-
         Ok(Link {
             session,
             fleet,
             me,
-            _token: token,
+            _token: None,
             _subscribers: subscribers,
             pose_pub,
             log_pub,
             drops,
         })
+    }
+
+    /// Declares this agent's liveliness token: the last step of wiring up, since others
+    /// (the simulator starts its clock when every agent is alive) take the token to mean
+    /// that everything this agent listens on is declared.
+    pub async fn declare_alive(&mut self) -> Result<(), NetError> {
+        if self._token.is_none() {
+            let token = self
+                .session
+                .liveliness()
+                .declare_token(keys::alive(&self.fleet, &self.me))
+                .await
+                .map_err(zerr)?;
+            self._token = Some(token);
+        }
+        Ok(())
     }
 
     /// The Zenoh session (for bodies that need their own keys).
@@ -376,8 +391,10 @@ impl Link {
         let Link {
             session, _token, ..
         } = self;
-        if let Err(e) = _token.undeclare().await {
-            tracing::debug!(error = %e, "undeclaring the liveliness token");
+        if let Some(token) = _token {
+            if let Err(e) = token.undeclare().await {
+                tracing::debug!(error = %e, "undeclaring the liveliness token");
+            }
         }
         if let Err(e) = session.close().await {
             tracing::debug!(error = %e, "closing the Zenoh session");

@@ -67,6 +67,28 @@ pub fn loopback_peer(connect: &[String]) -> Result<zenoh::Config, ZenohConfigErr
     parse(&text, "loopback peer config")
 }
 
+/// A config for an agent that reaches everyone through one router on this machine (the
+/// simulator's): a client connecting to `connect`, multicast scouting off. One TCP link per
+/// agent, and the router batches what it forwards, where peers would mesh into N² links
+/// each carrying a message at a time.
+pub fn loopback_client(connect: &[String]) -> Result<zenoh::Config, ZenohConfigError> {
+    parse(&client_json5(connect), "loopback client config")
+}
+
+/// The JSON5 text of [`loopback_client`] (the launcher writes it to the run folder for
+/// agent processes).
+pub fn client_json5(connect: &[String]) -> String {
+    let endpoints = serde_json::to_string(connect).unwrap_or_else(|_| "[]".to_string());
+    format!(
+        r#"{{
+  mode: "client",
+  connect: {{ endpoints: {endpoints}, timeout_ms: 0, exit_on_failure: false,
+             retry: {{ period_init_ms: 100, period_max_ms: 500, period_increase_factor: 2 }} }},
+  scouting: {{ multicast: {{ enabled: false }} }},
+}}"#
+    )
+}
+
 /// The TCP endpoints a session listens on, e.g. `tcp/127.0.0.1:41234`, for others to
 /// connect to.
 pub async fn listen_endpoints(session: &zenoh::Session) -> Vec<String> {

@@ -1058,19 +1058,20 @@ impl ClearanceGrid {
     }
 }
 
-/// How fast the gap between two stepping footprints can change, per unit of step fraction:
-/// each footprint point moves at most its centre's speed plus circumradius × turn (radians).
-/// The Lipschitz bound of [`step_separation`] and [`step_clear`].
+/// How fast the gap between two stepping footprints can change, per unit of step fraction.
+/// The gap does not change when both footprints move by the same vector, so only the
+/// centres' relative motion counts (constant over a step: centres move linearly), plus each
+/// footprint's turning, under which a point moves at most circumradius × turn (radians).
+/// Two vehicles driving side by side at the same speed thus have a gap rate of zero. The
+/// Lipschitz bound of [`step_separation`] and [`step_clear`].
 fn gap_rate(fa: &Footprint, a0: &Pose, a1: &Pose, fb: &Footprint, b0: &Pose, b1: &Pose) -> f64 {
     let turn = |p: &Pose, q: &Pose| {
         crate::geom::angle_diff_deg(q.theta, p.theta)
             .abs()
             .to_radians()
     };
-    a0.distance(a1)
-        + fa.circumradius() * turn(a0, a1)
-        + b0.distance(b1)
-        + fb.circumradius() * turn(b0, b1)
+    let (rx, ry) = ((a1.x - a0.x) - (b1.x - b0.x), (a1.y - a0.y) - (b1.y - b0.y));
+    rx.hypot(ry) + fa.circumradius() * turn(a0, a1) + fb.circumradius() * turn(b0, b1)
 }
 
 /// The gap between two footprints at fraction `t` of their step, each by the motion model.
@@ -1212,6 +1213,59 @@ pub fn step_clear(
 /// The gap between two footprints standing still, 0 when they touch or overlap.
 pub fn footprint_gap(fa: &Footprint, a: &Pose, fb: &Footprint, b: &Pose) -> f64 {
     polygon_distance(&fa.corners(a), &fb.corners(b), true)
+}
+
+/// True when vehicles following the timelines `a` and `b` can never come within `threshold`
+/// of each other, whatever the timing (holds anywhere along either, any step paired with
+/// any): the axis-aligned boxes around each timeline's footprints at its waypoints are that
+/// far apart, less how far a turning footprint can bulge out of its box between two
+/// waypoints. A cheap whole-timeline test (linear in the timelines, no polygon) that settles
+/// pairs driving in different lanes before any of their steps is measured. Conservative:
+/// `false` whenever it cannot prove the distance (empty or non-finite timelines included).
+pub fn timelines_apart(
+    fa: &Footprint,
+    a: &[Pose],
+    fb: &Footprint,
+    b: &[Pose],
+    threshold: f64,
+) -> bool {
+    let (Some((amin, amax, bulge_a)), Some((bmin, bmax, bulge_b))) =
+        (timeline_box(fa, a), timeline_box(fb, b))
+    else {
+        return false;
+    };
+    let dx = (bmin.x - amax.x).max(amin.x - bmax.x).max(0.0);
+    let dy = (bmin.y - amax.y).max(amin.y - bmax.y).max(0.0);
+    // False for NaN.
+    dx.hypot(dy) - bulge_a - bulge_b >= threshold
+}
+
+/// The axis-aligned box around a timeline's footprints at its waypoints, and the most any
+/// point of the footprint strays outside it between two waypoints. Between waypoints the
+/// centre moves linearly and the heading turns by Δ: a point `c(t) + R(θ₀ + tΔ)q` is within
+/// `2t(1-t)·|q|·|Δ| ≤ circumradius·|Δ|/2` of `(1-t)(c₀ + R₀q) + t(c₁ + R₁q)`, which is in
+/// the box (a convex combination of two footprint points at waypoints). `None` for an empty
+/// timeline.
+fn timeline_box(f: &Footprint, path: &[Pose]) -> Option<(Point, Point, f64)> {
+    let first = path.first()?;
+    let mut lo = first.point();
+    let mut hi = lo;
+    for p in path {
+        for c in f.corners(p) {
+            lo = Point::new(lo.x.min(c.x), lo.y.min(c.y));
+            hi = Point::new(hi.x.max(c.x), hi.y.max(c.y));
+        }
+    }
+    let bulge = path
+        .windows(2)
+        .map(|w| {
+            0.5 * f.circumradius()
+                * crate::geom::angle_diff_deg(w[1].theta, w[0].theta)
+                    .abs()
+                    .to_radians()
+        })
+        .fold(0.0, f64::max);
+    Some((lo, hi, bulge))
 }
 
 /// Smallest distance between two points (the vehicles' centres) moving linearly over the
@@ -1665,6 +1719,60 @@ mod tests {
             prop_assert!(g <= sampled + 1e-6, "reported {} > sampled {}", g, sampled);
             if sampled < FAR_GAP {
                 prop_assert!(g >= sampled - SEPARATION_TOLERANCE - 8.0, "reported {} far below {}", g, sampled);
+            }
+        }
+
+        /// Vehicles moving together (one shared step, a small difference each, a turn
+        /// each): the gap rate counts their relative motion only, and both bounds stay
+        /// conservative there too.
+        #[test]
+        fn convoys_are_measured_conservatively(a in pose_strategy(), b in pose_strategy(),
+                                               shared in (-150.0..150.0f64, -150.0..150.0f64),
+                                               da in (-10.0..10.0f64, -10.0..10.0f64, -20.0..20.0f64),
+                                               db in (-10.0..10.0f64, -10.0..10.0f64, -20.0..20.0f64),
+                                               threshold in 0.0..200.0f64) {
+            let fp = VehicleParams::default().footprint;
+            let a1 = Pose::new(a.x + shared.0 + da.0, a.y + shared.1 + da.1, a.theta + da.2);
+            let b1 = Pose::new(b.x + shared.0 + db.0, b.y + shared.1 + db.1, b.theta + db.2);
+            let mut sampled = f64::INFINITY;
+            for i in 0..=200 {
+                let t = i as f64 / 200.0;
+                sampled = sampled.min(footprint_gap(&fp, &a.lerp(&a1, t), &fp, &b.lerp(&b1, t)));
+            }
+            let g = step_separation(&fp, &a, &a1, &fp, &b, &b1);
+            prop_assert!(g <= sampled + 1e-6, "reported {} > sampled {}", g, sampled);
+            if step_clear(&fp, &a, &a1, &fp, &b, &b1, threshold) {
+                prop_assert!(sampled >= threshold - 1e-6, "clear at {} but sampled {}", threshold, sampled);
+            }
+        }
+
+        /// Timelines found apart never come within the threshold at any pairing of their
+        /// steps (the whole-timeline test is timing-free).
+        #[test]
+        fn apart_timelines_never_meet(a in pose_strategy(), b in pose_strategy(),
+                                      da in proptest::collection::vec((-150.0..150.0f64, -150.0..150.0f64, -60.0..60.0f64), 1..5),
+                                      db in proptest::collection::vec((-150.0..150.0f64, -150.0..150.0f64, -60.0..60.0f64), 1..5),
+                                      threshold in 0.0..300.0f64) {
+            let fp = VehicleParams::default().footprint;
+            let walk = |start: Pose, steps: &[(f64, f64, f64)]| {
+                let mut out = vec![start];
+                for (dx, dy, dt) in steps {
+                    let p = out[out.len() - 1];
+                    out.push(Pose::new(p.x + dx, p.y + dy, p.theta + dt));
+                }
+                out
+            };
+            let (ta, tb) = (walk(a, &da), walk(b, &db));
+            if timelines_apart(&fp, &ta, &fp, &tb, threshold) {
+                for wa in ta.windows(2) {
+                    for wb in tb.windows(2).chain(std::iter::once(&[tb[0], tb[0]][..])) {
+                        for i in 0..=50 {
+                            let t = i as f64 / 50.0;
+                            let g = footprint_gap(&fp, &wa[0].lerp(&wa[1], t), &fp, &wb[0].lerp(&wb[1], t));
+                            prop_assert!(g >= threshold - 1e-6, "apart at {} but {} at t = {}", threshold, g, t);
+                        }
+                    }
+                }
             }
         }
 

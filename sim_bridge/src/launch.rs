@@ -6,9 +6,11 @@
 //! # Zenoh
 //! Without a config file the simulator's session is a Zenoh *router* listening on
 //! `tcp/127.0.0.1:<port chosen by the OS>` with multicast scouting off, so nothing leaves
-//! loopback and agents reach each other through it even before gossip has meshed them. Each
-//! agent gets a peer config (written to the run folder as `zenoh-agents.json5` for child
-//! processes) that listens on `tcp/127.0.0.1:0` and connects to the simulator's endpoints.
+//! loopback, and every agent is a Zenoh *client* of it (the config is written to the run
+//! folder as `zenoh-agents.json5` for child processes): one TCP link per agent, and the
+//! router batches what it forwards to each, where a mesh of peers would carry N² links of
+//! one message at a time (24 in-process agents: 42 → 120–160 steps/s on a fleet that does
+//! not negotiate).
 //! With `--zenoh FILE` the simulator and every agent start from that file as given, so it
 //! must let them meet (the shipped `laptop.json5` and `router-client.json5` do).
 //!
@@ -281,24 +283,12 @@ pub fn recorded_fleet_toml(prepared: &PreparedFleet, original: &Path) -> String 
     )
 }
 
-/// A JSON5 Zenoh config for an agent on this machine: a peer listening on
-/// `tcp/127.0.0.1:0`, connecting to `endpoints`, multicast off.
+/// A JSON5 Zenoh config for an agent on this machine: a client of the simulator's router at
+/// `endpoints`, multicast off (see [`cape_agent::zenoh_config::loopback_client`]).
 pub fn agent_zenoh_json5(endpoints: &[String]) -> String {
-    let list = serde_json::to_string(endpoints).unwrap_or_else(|_| "[]".into());
     format!(
-        r#"// Written by cape-sim for the agents of one run: connect to the simulator on loopback.
-{{
-  mode: "peer",
-  listen: {{ endpoints: ["tcp/127.0.0.1:0"] }},
-  connect: {{
-    endpoints: {list},
-    timeout_ms: 0,
-    exit_on_failure: false,
-    retry: {{ period_init_ms: 100, period_max_ms: 500, period_increase_factor: 2 }},
-  }},
-  scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: true }} }},
-}}
-"#
+        "// Written by cape-sim for the agents of one run: clients of the simulator's router on loopback.\n{}\n",
+        cape_agent::zenoh_config::client_json5(endpoints)
     )
 }
 
@@ -609,7 +599,7 @@ async fn run_on_session(
             for id in ids {
                 let config = match &opts.zenoh {
                     Some(p) => cape_agent::zenoh_config::load(Some(p)),
-                    None => cape_agent::zenoh_config::loopback_peer(&endpoints),
+                    None => cape_agent::zenoh_config::loopback_client(&endpoints),
                 }
                 .map_err(|e| RunError::ZenohConfig(e.to_string()))?;
                 let s = zenoh::open(config)
@@ -707,6 +697,7 @@ mod tests {
     fn agent_config_parses_and_connects() {
         let text = agent_zenoh_json5(&["tcp/127.0.0.1:4242".to_string()]);
         let c = cape_agent::zenoh_config::parse(&text, "x").unwrap();
+        assert!(c.get_json("mode").unwrap().contains("client"));
         let connect = c.get_json("connect/endpoints").unwrap();
         assert!(connect.contains("127.0.0.1:4242"), "{connect}");
         assert!(c

@@ -161,7 +161,16 @@ async fn three_cars() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_peer_killed_mid_session() {
-    let f = fleet("parking_lot_2car.toml", None);
+    // Two cars one behind the other in the north aisle, both driving west, within the
+    // trigger radius from the start. The killed car stays where it died (the others plan
+    // around its last pose), so it dies behind car_1, not across car_1's way to its goal.
+    let f = fleet(
+        "parking_lot_2car.toml",
+        Some(
+            "[[agent]]\nid = \"car_1\"\nstart = [1900, 905, 180]\ngoal = \"1\"\n\n\
+             [[agent]]\nid = \"car_2\"\nstart = [2500, 905, 180]\ngoal = \"2\"\n",
+        ),
+    );
     let mut run = InProcessFleet::start(f, &[], Method::Cape).await;
     // Wait for the first open, then kill car_2 at once: car_1 must finish anyway.
     within("first session", async {
@@ -174,9 +183,21 @@ async fn a_peer_killed_mid_session() {
     })
     .await;
     run.kill("car_2");
+    let at_kill = run.observer.with(|s| format!("{:?}", s.latest));
+    eprintln!("car_2 killed at step {}; last poses {at_kill}", run.step());
     run.wait_for_goals(&["car_1"], EPISODE).await;
+    let sessions = run.observer.with(opens);
     let reports = run.stop().await;
-    assert!(reports.contains_key("car_1"));
+    assert!(
+        sessions
+            .iter()
+            .any(|o| o.members.iter().any(|m| m.as_str() == "car_2")),
+        "car_2 was in a session when it was killed"
+    );
+    assert!(
+        reports["car_1"].negotiations >= 1,
+        "car_1 finished its round"
+    );
     assert!(!reports.contains_key("car_2"), "car_2 was killed");
 }
 

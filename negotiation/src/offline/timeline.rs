@@ -8,7 +8,7 @@
 //!
 //! Invariants: deterministic, no I/O, total (empty timelines give no conflicts).
 
-use cape_planner::collision::{step_clear, step_separation, SEPARATION_TOLERANCE};
+use cape_planner::collision::{step_clear, step_separation, timelines_apart, SEPARATION_TOLERANCE};
 use cape_planner::geom::{steps_needed, Footprint, Path, Pose};
 use cape_planner::map::{Map, PlaceKind};
 use std::collections::BTreeMap;
@@ -91,19 +91,18 @@ pub fn encounter_leaving(
     if mine.is_empty() || other.is_empty() {
         return e;
     }
+    let threshold = separation + SEPARATION_TOLERANCE;
+    if timelines_apart(fa, mine, fb, other, threshold) {
+        // Never near, whatever the timing: every step is clear, and a clear step counts as
+        // `separation` (see below).
+        e.min_gap = separation;
+        return e;
+    }
     let horizon = mine.len().max(other.len()) - 1;
     let mut check = |k: usize, a0: Pose, a1: Pose, b0: Pose, b1: Pose| {
         // Clear steps (most of them) are settled by a cheap bound and count as `separation`,
         // a lower bound of their gap: only gaps below it are measured exactly.
-        let clear = step_clear(
-            fa,
-            &a0,
-            &a1,
-            fb,
-            &b0,
-            &b1,
-            separation + SEPARATION_TOLERANCE,
-        );
+        let clear = step_clear(fa, &a0, &a1, fb, &b0, &b1, threshold);
         let g = if clear {
             separation
         } else {
