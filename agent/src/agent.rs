@@ -1020,6 +1020,16 @@ impl Vehicle {
         }
         if self.busy() && self.lockstep {
             // Negotiation happens between ticks: answer once the round is done.
+            tracing::trace!(
+                id = %self.id,
+                step = s.step,
+                negotiating = self.negotiator.is_negotiating(),
+                awaiting_open = self.negotiator.awaiting_open(),
+                planning = self.planning,
+                wake = ?self.negotiator.next_wakeup(),
+                now = ?self.now(),
+                "step held for the negotiation"
+            );
             return Ok(());
         }
         let (motion, moved, guarded) = self.decide(&s);

@@ -513,7 +513,15 @@ impl Negotiator {
         let starving = self.cfg.max_hold_steps > 0 && self.hold_streak >= self.cfg.max_hold_steps;
         let since = *self.triggered_since.get_or_insert(now);
         let mut open_at = since + self.cfg.settle_ms;
-        if !starving && !rules::opens_now(&self.me, trigger.iter().copied()) {
+        // A stepped peer whose pose is of an earlier step than mine is not stepping with me
+        // (parked, and no longer ticked): it opens at no barrier of mine, so it is not waited
+        // for as the opener. Every member sees the same steps, so all agree.
+        let may_open = |id: &AgentId| match (own.step, self.peers.get(id).and_then(|p| p.step)) {
+            (Some(mine), Some(theirs)) => theirs >= mine,
+            _ => true,
+        };
+        let an_opener_may_come = trigger.iter().any(|id| may_open(id));
+        if !starving && !rules::opens_now(&self.me, trigger.iter().copied()) && an_opener_may_come {
             open_at = open_at + self.cfg.open_grace_ms;
         }
         if now < open_at {

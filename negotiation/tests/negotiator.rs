@@ -407,3 +407,43 @@ fn a_steps_poses_count_the_step_before() {
     );
     assert_eq!(n.hold_streak(), 0, "a step that moved ends the streak");
 }
+
+#[test]
+fn a_parked_smaller_id_is_not_waited_for_as_the_opener() {
+    // In lockstep car_2 meets car_1, whose pose is of an earlier step: car_1 is parked and
+    // no longer ticked, so it opens at no barrier. car_2 opens at once rather than waiting
+    // out the open grace for it.
+    let cfg = Config {
+        settle_ms: 0,
+        open_grace_ms: 10_000,
+        ..Config::default()
+    };
+    let mut n = Negotiator::new(id("car_2"), cfg.clone()).unwrap();
+    let parked = pose(&id("car_1"), 0.0, 40);
+    let acts = n.on_step_poses(
+        &pose(&id("car_2"), 500.0, 50),
+        [&parked],
+        [],
+        None,
+        Millis(0),
+    );
+    assert!(
+        matches!(&acts[..], [Action::Publish(SessionMsg::Open(o)), ..] if o.id == id("car_2")),
+        "{acts:?}"
+    );
+
+    // The same meeting with car_1 stepping too: car_1 (the smaller id) is the opener, so
+    // car_2 waits for it, up to the grace.
+    let mut n = Negotiator::new(id("car_2"), cfg).unwrap();
+    let stepping = pose(&id("car_1"), 0.0, 50);
+    let acts = n.on_step_poses(
+        &pose(&id("car_2"), 500.0, 50),
+        [&stepping],
+        [],
+        None,
+        Millis(0),
+    );
+    assert!(acts.is_empty(), "{acts:?}");
+    assert!(n.awaiting_open());
+    assert_eq!(n.next_wakeup(), Some(Millis(10_000)));
+}
