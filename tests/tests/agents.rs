@@ -186,7 +186,10 @@ async fn a_peer_killed_mid_session() {
     let at_kill = run.observer.with(|s| format!("{:?}", s.latest));
     eprintln!("car_2 killed at step {}; last poses {at_kill}", run.step());
     run.wait_for_goals(&["car_1"], EPISODE).await;
-    let sessions = run.observer.with(opens);
+    let (sessions, gap) = run.observer.with(|s| {
+        assert_sessions_well_formed(s);
+        (opens(s), min_gap(s))
+    });
     let reports = run.stop().await;
     assert!(
         sessions
@@ -194,6 +197,7 @@ async fn a_peer_killed_mid_session() {
             .any(|o| o.members.iter().any(|m| m.as_str() == "car_2")),
         "car_2 was in a session when it was killed"
     );
+    assert!(gap > 0.0, "vehicles touched: gap {gap}");
     assert!(
         reports["car_1"].negotiations >= 1,
         "car_1 finished its round"
@@ -235,7 +239,10 @@ async fn a_peer_that_never_answers() {
     });
     run.go().await;
     run.wait_for_goals(&["car_1"], EPISODE).await;
-    let sessions = run.observer.with(opens);
+    let (sessions, gap) = run.observer.with(|s| {
+        assert_sessions_well_formed(s);
+        (opens(s), min_gap(s))
+    });
     let _ = stop.0.send(true);
     let _ = within("announcer", announcer).await;
     // The silent peer leaves before the fleet stops (its session closed while the hub it
@@ -249,6 +256,7 @@ async fn a_peer_that_never_answers() {
             .any(|o| o.members.iter().any(|m| m.as_str() == "car_2")),
         "car_1 opened a session with the silent peer"
     );
+    assert!(gap > 0.0, "car_1 touched the silent peer: gap {gap}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
