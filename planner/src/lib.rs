@@ -14,7 +14,8 @@
 //! - [`predict`]: peer path prediction.
 //! - [`dsl`]: the CaPE path-editing DSL (parse, print, apply).
 //! - [`verify`]: the verifier that drops unsafe program lines.
-//! - [`scene`] and [`fleet`]: the scene and fleet files.
+//! - [`scene`] and [`fleet`]: the scene and fleet files; [`suite`]: evaluation suites and
+//!   their seeded episode generators.
 //! - [`render`]: the one renderer: top-down PNGs of a map, paths and poses.
 //!
 //! Frame: the map frame is the image frame (origin top-left, +x right, +y down). Headings are
@@ -32,6 +33,7 @@ pub mod render;
 pub mod rng;
 pub mod rrt;
 pub mod scene;
+pub mod suite;
 pub mod verify;
 
 pub use geom::{Footprint, Pose, VehicleParams};

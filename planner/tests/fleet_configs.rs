@@ -8,7 +8,7 @@
 //! | `maps/*.toml` | [`Map::load`] |
 //! | `*.toml` at the top level | [`Fleet::load`] (which loads its map too) |
 //! | `scenes/*.json` | [`Scene::load`] (which loads its map too) |
-//! | `suites/*.toml` | valid TOML, and its `fleet` (relative to the suite) passes [`Fleet::load`]; the rest of a suite is checked by `cape-sim`, which owns the suite loader |
+//! | `suites/*.toml` | [`Suite::load`] (which loads its fleet and draws every generated episode); the simulator's footprint checks of each episode are `cape-sim bench`'s |
 //! | `zenoh/*.json5` | skipped here: Zenoh configs are checked by `cape-agent`, which owns the Zenoh dependency |
 //! | `*.md`, `*.txt` anywhere | skipped: documentation |
 //!
@@ -17,6 +17,7 @@
 use cape_planner::fleet::Fleet;
 use cape_planner::map::Map;
 use cape_planner::scene::Scene;
+use cape_planner::suite::{Suite, SuiteOptions};
 use std::path::{Path, PathBuf};
 
 fn root() -> PathBuf {
@@ -69,15 +70,9 @@ fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
 }
 
 fn check_suite(path: &Path) -> Result<(), String> {
-    let text = std::fs::read_to_string(path).map_err(|e| e.to_string())?;
-    let table: toml::Table = toml::from_str(&text).map_err(|e| e.to_string())?;
-    let fleet = table
-        .get("fleet")
-        .and_then(|v| v.as_str())
-        .ok_or("a suite needs `fleet = \"...\"`")?;
-    let base = path.parent().unwrap_or(Path::new(""));
-    Fleet::load(base.join(fleet)).map_err(|e| e.to_string())?;
-    Ok(())
+    Suite::load(path, SuiteOptions::default())
+        .map(|_| ())
+        .map_err(|e| e.to_string())
 }
 
 #[test]
@@ -112,6 +107,10 @@ fn every_file_loads() {
         "scenes/head_on_aisle.json",
         "scenes/aisle_end_crossing.json",
         "scenes/back_out.json",
+        "suites/two_car.toml",
+        "suites/three_car.toml",
+        "suites/six_car.toml",
+        "suites/scale.toml",
     ] {
         assert!(
             loaded.iter().any(|p| p == Path::new(want)),

@@ -13,6 +13,8 @@
 //! - [`record`]: the trace, the decisions and `metrics.json`.
 //! - [`runfolder`], [`replay`], [`render`]: the files of a run folder.
 //! - [`optimal`]: each vehicle's steps when alone on the map.
+//! - [`bench`]: `cape-sim bench`: a suite's episodes under each method, in parallel, and the
+//!   results table.
 //! - [`scripted`]: a scripted stand-in agent for tests and benchmarks.
 //! - [`status`]: the terminal's status line and summary table.
 //!
@@ -26,6 +28,7 @@
 //!   crate measures nothing itself.
 
 pub mod agent;
+pub mod bench;
 pub mod bridge;
 pub mod check;
 pub mod launch;

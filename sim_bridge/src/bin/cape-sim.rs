@@ -4,6 +4,8 @@
 //! cape-sim run <fleet.toml> [--out DIR] [--seed N] [--realtime] [--zenoh <cfg.json5>]
 //!              [--in-process] [--method M] [--deadline-ms MS] [--start-timeout-s S]
 //!              [--agent-bin PATH] [--no-spawn] [--scripted]
+//! cape-sim bench <suite.toml> [--method M]... [--episodes N] [--json FILE] [--out DIR]
+//!              [--seed N] [--jobs N] [--agent-bin PATH] [--deadline-ms MS]
 //! cape-sim render <fleet.toml|scene.json> --png FILE
 //! cape-sim check <fleet.toml>
 //! ```
@@ -35,6 +37,8 @@ struct Cli {
 enum Cmd {
     /// Run one episode: start one agent per vehicle, play the world, write the run folder.
     Run(RunArgs),
+    /// Run every episode of a suite under each method and print the results table.
+    Bench(BenchArgs),
     /// Check a fleet file as `run` would, without starting anything.
     Check {
         /// The fleet file.
@@ -93,6 +97,38 @@ struct RunArgs {
     scripted: bool,
 }
 
+#[derive(clap::Args)]
+struct BenchArgs {
+    /// The suite file (fleet_configs/suites/*.toml).
+    suite: PathBuf,
+    /// A method: planner-only, cape, cape-single-path, cape-no-verify, cape-llm (repeat for
+    /// several; default every offline method).
+    #[arg(long = "method")]
+    methods: Vec<String>,
+    /// Run only the first N episodes of the suite.
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Write the results as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Where the episode fleets and run folders go (default runs/bench-<suite>-<UTC time>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Draw the generated episodes from this seed instead of the suite's (fresh episodes).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Episodes run at once (default: the number of cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Run each episode's agents as child processes of this binary (default: in-process
+    /// tasks, each with its own Zenoh session).
+    #[arg(long)]
+    agent_bin: Option<PathBuf>,
+    /// Lockstep: longest wait for an agent's command, ms.
+    #[arg(long, default_value_t = 5000)]
+    deadline_ms: u64,
+}
+
 fn main() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
@@ -134,6 +170,13 @@ fn main() {
             Err(e) => {
                 eprintln!("error: {e}");
                 e.exit_code()
+            }
+        },
+        Cmd::Bench(args) => match bench(args) {
+            Ok(code) => code,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                1
             }
         },
         Cmd::Run(args) => match run(args) {
@@ -232,6 +275,106 @@ fn run(args: RunArgs) -> anyhow::Result<i32> {
             }
         }
     })
+}
+
+fn bench(args: BenchArgs) -> anyhow::Result<i32> {
+    use cape_sim::bench::{self, BenchMethod, BenchOptions, BenchReport};
+    let mut methods = Vec::new();
+    for m in &args.methods {
+        match m.parse::<BenchMethod>() {
+            Ok(m) if !methods.contains(&m) => methods.push(m),
+            Ok(_) => {}
+            Err(e) => {
+                eprintln!("error: --method: {e}");
+                return Ok(2);
+            }
+        }
+    }
+    if methods.is_empty() {
+        methods = BenchMethod::defaults();
+    }
+    if args.episodes == Some(0) {
+        eprintln!("error: --episodes: at least 1");
+        return Ok(2);
+    }
+    let jobs = args.jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    if jobs == 0 {
+        eprintln!("error: --jobs: at least 1");
+        return Ok(2);
+    }
+    let opts = BenchOptions {
+        out: args
+            .out
+            .clone()
+            .unwrap_or_else(|| bench::default_out(&args.suite)),
+        suite: args.suite.clone(),
+        methods,
+        episodes: args.episodes,
+        seed: args.seed,
+        jobs,
+        agent_bin: args.agent_bin.clone(),
+        deadline: Duration::from_millis(args.deadline_ms.clamp(1, 3_600_000)),
+    };
+    // Bad input first: the suite, every episode and every method, before anything runs.
+    let prepared = match bench::prepare(&opts) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return Ok(e.exit_code());
+        }
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")?;
+    let results = rt.block_on(async {
+        let (stop, stopped) = tokio::sync::watch::channel(false);
+        tokio::spawn(async move {
+            shutdown_signal().await;
+            let _ = stop.send(true);
+        });
+        let mut bar = cape_sim::status::ProgressBar::for_stderr();
+        let mut progress = |done: usize, total: usize, r: &bench::EpisodeResult| {
+            bar.update(
+                done,
+                total,
+                &format!("{} {} {:?}", r.method, r.episode, r.outcome),
+            );
+        };
+        let results = bench::run_bench(&opts, &prepared, &mut progress, stopped).await;
+        bar.clear();
+        results
+    });
+    let rows = bench::summarize(&opts.methods, &results);
+    for r in results.iter().filter(|r| r.error.is_some()) {
+        eprintln!(
+            "note: {} {} could not run: {}",
+            r.method,
+            r.episode,
+            r.error.as_deref().unwrap_or_default()
+        );
+    }
+    print!(
+        "{}",
+        bench::results_table(&prepared.suite.name, prepared.episodes.len(), &rows)
+    );
+    println!("run folders: {}", opts.out.display());
+    if let Some(path) = &args.json {
+        let report = BenchReport {
+            suite: prepared.suite.name.clone(),
+            suite_file: prepared.suite.file.clone(),
+            seed: opts.seed,
+            methods: rows,
+            episodes: results,
+        };
+        let text = serde_json::to_string_pretty(&report).context("encoding the results")?;
+        std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(0)
 }
 
 /// Resolves on Ctrl-C or SIGTERM.
