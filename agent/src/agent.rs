@@ -217,9 +217,13 @@ pub async fn run_agent(
             cape_negotiation::Config::default().settle_ms
         },
         // In lockstep every member judges the trigger on the same poses, so the expected
-        // opener opens: wait for it (a generous bound, in case it died) rather than race it.
+        // opener opens within moments of the step's barrier: wait for it rather than race
+        // it, but not long, since it may not see the trigger at all (a cooldown that ends a
+        // step later on its side, after a round that ended on either side of a barrier):
+        // then the world waits this long for nothing (it was 10 s, and six-car runs stalled
+        // on it until the simulator gave up on the waiting agents).
         open_grace_ms: if lockstep {
-            10_000
+            2_000
         } else {
             cape_negotiation::Config::default().open_grace_ms
         },
@@ -698,6 +702,7 @@ impl Vehicle {
                 && matches!(action, Action::Speak(_) | Action::RoundComplete(_))
                 && !self.may_speak_or_plan()
             {
+                tracing::trace!(id = %self.id, ?action, "deferred to the step's barrier");
                 self.deferred.push(action);
                 continue;
             }
@@ -1160,7 +1165,8 @@ impl Vehicle {
             Err(b) => {
                 tracing::info!(id = %self.id, step = s.step, %b, "holding");
                 let for_lost = self.peers.get(&b.peer).is_some_and(|p| !p.alive);
-                if !for_lost && b.rule == guard::PeerRule::Stays {
+                let replans = self.method.replans_around_peers();
+                if replans && !for_lost && b.rule == guard::PeerRule::Stays {
                     // I have the way, but the peer stands in it (it waits for me where it
                     // is, or cannot move): after a few steps, plan around it as an obstacle.
                     let holds = match self.blocked_by.take() {
@@ -1176,7 +1182,7 @@ impl Vehicle {
                 }
                 if for_lost {
                     self.lost_holds += 1;
-                    if self.lost_holds == 3 && !self.planning {
+                    if replans && self.lost_holds == 3 && !self.planning {
                         // Plan around the gone peer's last pose rather than wait on it.
                         tracing::info!(id = %self.id, peer = %b.peer, "planning around a lost peer");
                         let members = vec![self.id.to_string()];

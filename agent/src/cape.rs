@@ -60,6 +60,13 @@ impl Method {
     pub fn negotiates(self) -> bool {
         self != Method::PlannerOnly
     }
+
+    /// True when the agent edits its plan from what it sees of its peers: plans around one
+    /// that stands in its way, or around a lost one's last pose. `planner-only` plans once
+    /// (design §10) and only its runtime guard reacts to peers.
+    pub fn replans_around_peers(self) -> bool {
+        self != Method::PlannerOnly
+    }
 }
 
 impl std::str::FromStr for Method {

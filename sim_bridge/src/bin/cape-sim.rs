@@ -131,7 +131,9 @@ struct BenchArgs {
 
 fn main() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+        // Zenoh's session logs an error for data that arrives on a key expression a closing
+        // peer has just undeclared: at the end of every in-process episode, and harmless.
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,zenoh::api::session=off"));
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
