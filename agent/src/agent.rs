@@ -1113,7 +1113,12 @@ impl Vehicle {
         let me = self.id.as_str();
         let verdict =
             guard::check_step(&self.fleet.vehicle, &s.pose, &next, &self.peers, |id, p| {
-                let age = if !p.alive && trust_lost {
+                // In lockstep a peer whose latest pose is older than the last step is not
+                // being stepped (parked at its goal, or held by the simulator): it is where
+                // it announced, and it stays there. Taken as roaming it would hold a
+                // vehicle passing its bay for ever, never planned around.
+                let standing = p.alive && lockstep && p.step.is_some_and(|ps| ps + 1 < my_step);
+                let age = if standing || (!p.alive && trust_lost) {
                     Age::Steps(1)
                 } else {
                     match (lockstep, p.step) {
@@ -1126,6 +1131,7 @@ impl Vehicle {
                 };
                 // A lost peer is not going anywhere of its own accord: it is where it was.
                 let mine = !p.alive
+                    || standing
                     || guard::right_of_way(
                         me_moving,
                         guard::in_motion(p.history.iter()),
