@@ -1114,9 +1114,9 @@ impl Vehicle {
         let verdict =
             guard::check_step(&self.fleet.vehicle, &s.pose, &next, &self.peers, |id, p| {
                 // In lockstep a peer whose latest pose is older than the last step is not
-                // being stepped (parked at its goal, or held by the simulator): it is where
-                // it announced, and it stays there. Taken as roaming it would hold a
-                // vehicle passing its bay for ever, never planned around.
+                // being stepped (the simulator no longer waits for it, though its token is
+                // alive): it cannot move, so it is where it announced. (A parked vehicle is
+                // still ticked and announces each step: it counts as standing, not as this.)
                 let standing = p.alive && lockstep && p.step.is_some_and(|ps| ps + 1 < my_step);
                 let age = if standing || (!p.alive && trust_lost) {
                     Age::Steps(1)

@@ -17,7 +17,7 @@ fn configs() -> PathBuf {
 /// Writes a suite file naming the shipped fleet `fleet` and returns its path.
 fn suite_file(test: &str, fleet: &str, body: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("cape-suite-{}-{test}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::create_dir_all(&dir).expect("temp dir");
     let path = dir.join("suite.toml");
     let fleet = configs().join(fleet);
     std::fs::write(
@@ -27,7 +27,7 @@ fn suite_file(test: &str, fleet: &str, body: &str) -> PathBuf {
             fleet.display().to_string()
         ),
     )
-    .unwrap();
+    .expect("write the suite");
     path
 }
 
@@ -150,11 +150,11 @@ fn alone(world: &World, start: Pose, goal: Pose, seed: u64) -> Vec<Pose> {
         seed,
         ..PlanParams::default()
     };
-    let c = plan_candidates(world, start, goal, &[], &params).unwrap();
+    let c = plan_candidates(world, start, goal, &[], &params).expect("a path alone");
     c.into_iter()
         .min_by_key(|c| c.path.len())
         .map(|c| c.path)
-        .unwrap()
+        .expect("a candidate")
 }
 
 #[test]
