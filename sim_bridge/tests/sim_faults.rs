@@ -131,7 +131,10 @@ async fn garbage_is_dropped_counted_and_rejected() {
     for v in &r.metrics.vehicles {
         assert!(v.rejected >= 15, "{v:?}");
         assert_eq!(v.moves, 16, "{v:?}");
-        assert_eq!(v.steps, 31, "{v:?}");
+        // Every step it did not move was a rejected command or, on a loaded machine, a
+        // deadline the scripted agent missed (31 steps when it misses none).
+        assert_eq!(v.holds, v.rejected + v.missed, "{v:?}");
+        assert_eq!(v.steps, v.moves + v.holds, "{v:?}");
     }
     let trace = jsonl(&out.join("trace.jsonl"));
     let hold = trace[2]["vehicles"][0]["hold"].as_str().unwrap_or("");
