@@ -48,6 +48,8 @@ pub struct Suite {
     pub fleet: Fleet,
     /// The episodes: explicit ones first, in file order, then the generated ones.
     pub episodes: Vec<Episode>,
+    /// The fleet file's keys with `map` made absolute, the base of each episode's fleet.
+    fleet_table: toml::Table,
 }
 
 /// One episode of a suite.
@@ -71,17 +73,19 @@ pub enum Generator {
 }
 
 impl Generator {
-    /// Every generator, by name.
-    pub const ALL: [(&'static str, Generator); 2] = [
-        ("two_car_challenge", Generator::TwoCarChallenge),
-        ("random", Generator::Random),
-    ];
+    /// Every generator.
+    pub const ALL: [Generator; 2] = [Generator::TwoCarChallenge, Generator::Random];
+
+    /// Its name in suite files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Generator::TwoCarChallenge => "two_car_challenge",
+            Generator::Random => "random",
+        }
+    }
 
     fn parse(name: &str) -> Option<Generator> {
-        Generator::ALL
-            .iter()
-            .find(|(n, _)| *n == name)
-            .map(|(_, g)| *g)
+        Generator::ALL.into_iter().find(|g| g.name() == name)
     }
 }
 
@@ -246,10 +250,25 @@ impl Suite {
         }
         let base = path.parent().unwrap_or(Path::new(""));
         let fleet_file = base.join(raw.fleet.get_ref());
-        let fleet = Fleet::load(&fleet_file).map_err(|source| SuiteError::Fleet {
-            at: top(raw.fleet.span(), "fleet"),
+        let fleet_at = top(raw.fleet.span(), "fleet");
+        let fleet_err = |source: FleetError| SuiteError::Fleet {
+            at: fleet_at.clone(),
             source: Box::new(source),
+        };
+        // Read once: loaded here, and the base of every episode's fleet file.
+        let fleet_text = std::fs::read_to_string(&fleet_file).map_err(|source| {
+            fleet_err(FleetError::Read {
+                file: fleet_file.display().to_string(),
+                source,
+            })
         })?;
+        let fleet = Fleet::from_toml_str(
+            &fleet_text,
+            &fleet_file.display().to_string(),
+            fleet_file.parent().unwrap_or(Path::new("")),
+        )
+        .map_err(fleet_err)?;
+        let fleet_table = episode_base_table(&fleet_text, &fleet);
 
         let mut episodes = Vec::new();
         for (n, e) in raw.episode.iter().enumerate() {
@@ -281,7 +300,7 @@ impl Suite {
                         reason: format!(
                             "unknown generator {:?} (known: {})",
                             g.get_ref(),
-                            Generator::ALL.map(|(n, _)| n).join(", ")
+                            Generator::ALL.map(Generator::name).join(", ")
                         ),
                     })?;
                 let count = match &raw.episodes {
@@ -316,10 +335,7 @@ impl Suite {
                     let agents = draw.episode(generator, n, &mut rng).map_err(|reason| {
                         SuiteError::Generator {
                             at: at.clone(),
-                            generator: Generator::ALL
-                                .iter()
-                                .find(|(_, x)| *x == generator)
-                                .map_or("?", |(n, _)| *n),
+                            generator: generator.name(),
                             reason: format!("episode {}: {reason}", i + 1),
                         }
                     })?;
@@ -344,29 +360,14 @@ impl Suite {
             fleet_file,
             fleet,
             episodes,
+            fleet_table,
         })
     }
 
     /// The fleet file of one episode: the suite's fleet file with its agents replaced by the
     /// episode's and `map` made absolute, so it loads from anywhere.
     pub fn episode_fleet_toml(&self, episode: &Episode) -> Result<String, SuiteError> {
-        let text =
-            std::fs::read_to_string(&self.fleet_file).map_err(|source| SuiteError::Read {
-                file: self.fleet_file.display().to_string(),
-                source,
-            })?;
-        let mut table: toml::Table = toml::from_str(&text).map_err(|e| SuiteError::Syntax {
-            at: Location {
-                file: self.fleet_file.display().to_string().into(),
-                line: 1,
-                item: None,
-                key: None,
-            },
-            message: e.message().to_string(),
-        })?;
-        let map = std::fs::canonicalize(&self.fleet.map_path)
-            .unwrap_or_else(|_| self.fleet.map_path.clone());
-        table.insert("map".into(), toml::Value::String(map.display().to_string()));
+        let mut table = self.fleet_table.clone();
         let agents = episode
             .agents
             .iter()
@@ -391,6 +392,15 @@ impl Suite {
             self.fleet_file.display()
         ))
     }
+}
+
+/// The fleet file's table with `map` made absolute, so an episode's fleet loads from
+/// anywhere. (The text parsed as a fleet already, so it is TOML.)
+fn episode_base_table(text: &str, fleet: &Fleet) -> toml::Table {
+    let mut table: toml::Table = toml::from_str(text).unwrap_or_default();
+    let map = std::fs::canonicalize(&fleet.map_path).unwrap_or_else(|_| fleet.map_path.clone());
+    table.insert("map".into(), toml::Value::String(map.display().to_string()));
+    table
 }
 
 fn place_value(p: &PlaceRef) -> toml::Value {
@@ -527,11 +537,6 @@ impl<'f> Draw<'f> {
         }
     }
 
-    /// Goals: parking and charging places, and the exits (a place several may share).
-    fn goal_places(&self) -> Vec<&crate::map::Place> {
-        self.fleet.map.places.iter().collect()
-    }
-
     /// A pose on the open floor: the footprint clear of everything by the safety margin
     /// facing both along and across (so the vehicle stands in an aisle, free to turn, not in
     /// a bay), heading along one of the map's axes.
@@ -575,7 +580,8 @@ impl<'f> Draw<'f> {
     fn two_car_challenge(&self, rng: &mut Rng) -> Result<Vec<AgentSpec>, String> {
         let v = &self.fleet.vehicle;
         let fp = v.footprint;
-        let goals = self.goal_places();
+        // Any place is a goal: parking, charging, or an exit (which both may take).
+        let goals: Vec<_> = self.fleet.map.places.iter().collect();
         if goals.len() < 2 {
             return Err("the map needs at least two places".into());
         }

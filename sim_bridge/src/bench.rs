@@ -5,12 +5,10 @@
 //! episodes), every episode's fleet as `cape-sim run` would check it, and the methods. An
 //! episode that fails to run is reported as crashed and the others still run.
 
-use crate::check::check_fleet;
-use crate::launch::{run, AgentLaunch, RunOptions};
+use crate::launch::{prepare_fleet, run, AgentLaunch, RunOptions};
 use crate::record::Metrics;
 use crate::world::Outcome;
 use cape_agent::{Languages, Method};
-use cape_planner::fleet::Fleet;
 use cape_planner::suite::{Suite, SuiteError, SuiteOptions};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -405,7 +403,11 @@ pub struct PreparedEpisode {
 /// to `<out>/fleets/<episode>.toml`. Nothing has run when this returns an error.
 pub fn prepare(opts: &BenchOptions) -> Result<PreparedBench, BenchError> {
     let suite = Suite::load(&opts.suite, SuiteOptions { seed: opts.seed })?;
-    let label = suite.file.display().to_string();
+    let llm = opts.methods.contains(&BenchMethod::CapeLlm);
+    // Every episode shares the suite fleet's `[language]`: check cape-llm's needs once.
+    if llm {
+        check_llm(&suite)?;
+    }
     let take = opts
         .episodes
         .unwrap_or(usize::MAX)
@@ -417,38 +419,41 @@ pub fn prepare(opts: &BenchOptions) -> Result<PreparedBench, BenchError> {
     })?;
     let mut episodes = Vec::with_capacity(take);
     for ep in &suite.episodes[..take] {
-        let text = suite.episode_fleet_toml(ep)?;
-        let name = format!("{label} episode {}", ep.name);
         let refuse = |reason: String| BenchError::Episode {
             suite: ep.at.to_string(),
             episode: ep.name.clone(),
             reason,
         };
-        let fleet =
-            Fleet::from_toml_str(&text, &name, Path::new("")).map_err(|e| refuse(e.to_string()))?;
-        check_fleet(&fleet, &name, &text).map_err(|e| refuse(e.problem))?;
-        let write = |path: PathBuf, text: &str| {
-            std::fs::write(&path, text)
-                .map(|()| path.clone())
-                .map_err(|source| BenchError::Io {
-                    path: path.display().to_string(),
-                    source,
-                })
-        };
-        let llm_fleet = if opts.methods.contains(&BenchMethod::CapeLlm) {
-            check_llm(&suite, &fleet)?;
+        let text = suite.episode_fleet_toml(ep)?;
+        let fleet = write_file(fleets.join(format!("{}.toml", ep.name)), &text)?;
+        // The checks `cape-sim run` makes, on the file the episode will run from.
+        prepare_fleet(&fleet).map_err(|e| refuse(e.to_string()))?;
+        let llm_fleet = if llm {
             let text = all_steps_openai(&text).map_err(|e| refuse(e.to_string()))?;
-            Some(write(fleets.join(format!("{}-llm.toml", ep.name)), &text)?)
+            Some(write_file(
+                fleets.join(format!("{}-llm.toml", ep.name)),
+                &text,
+            )?)
         } else {
             None
         };
         episodes.push(PreparedEpisode {
             name: ep.name.clone(),
-            fleet: write(fleets.join(format!("{}.toml", ep.name)), &text)?,
+            fleet,
             llm_fleet,
         });
     }
     Ok(PreparedBench { suite, episodes })
+}
+
+fn write_file(path: PathBuf, text: &str) -> Result<PathBuf, BenchError> {
+    match std::fs::write(&path, text) {
+        Ok(()) => Ok(path),
+        Err(source) => Err(BenchError::Io {
+            path: path.display().to_string(),
+            source,
+        }),
+    }
 }
 
 /// The fleet text with `[language]` sending every step to the `openai` backend (the
@@ -469,7 +474,8 @@ fn all_steps_openai(text: &str) -> Result<String, toml::ser::Error> {
 
 /// `cape-llm` needs the suite's fleet to configure the endpoint (`[language.openai]`) and a
 /// build of the agent that has the backend.
-fn check_llm(suite: &Suite, fleet: &Fleet) -> Result<(), BenchError> {
+fn check_llm(suite: &Suite) -> Result<(), BenchError> {
+    let fleet = &suite.fleet;
     let refuse = |reason: String| BenchError::Method {
         method: "cape-llm",
         reason,

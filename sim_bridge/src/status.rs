@@ -44,11 +44,16 @@ impl StatusLine {
 
     /// Redraws the line.
     pub fn update(&mut self, p: &Progress) {
+        self.draw(&StatusLine::text(p));
+    }
+
+    /// Redraws the line with any text (the bench's progress bar uses it too).
+    pub fn draw(&mut self, text: &str) {
         if !self.enabled {
             return;
         }
         let mut err = std::io::stderr().lock();
-        let _ = write!(err, "\r\x1b[2K{}", StatusLine::text(p));
+        let _ = write!(err, "\r\x1b[2K{text}");
         let _ = err.flush();
         self.drawn = true;
     }
@@ -64,57 +69,19 @@ impl StatusLine {
     }
 }
 
-/// The progress bar of `cape-sim bench` on stderr (only when stderr is a terminal):
+/// The text of `cape-sim bench`'s progress bar, drawn with [`StatusLine::draw`]:
 /// `[#######-------------]  12/60  cape gen-012 Success`.
-#[derive(Debug)]
-pub struct ProgressBar {
-    enabled: bool,
-    drawn: bool,
-}
-
-impl ProgressBar {
-    /// A bar that draws only when stderr is a terminal.
-    pub fn for_stderr() -> ProgressBar {
-        ProgressBar {
-            enabled: std::io::stderr().is_terminal(),
-            drawn: false,
-        }
-    }
-
-    /// The text of the bar.
-    pub fn text(done: usize, total: usize, last: &str) -> String {
-        const WIDTH: usize = 24;
-        let filled = (done * WIDTH)
-            .checked_div(total)
-            .unwrap_or(WIDTH)
-            .min(WIDTH);
-        format!(
-            "[{}{}] {done:>4}/{total}  {last}",
-            "#".repeat(filled),
-            "-".repeat(WIDTH - filled)
-        )
-    }
-
-    /// Redraws the bar.
-    pub fn update(&mut self, done: usize, total: usize, last: &str) {
-        if !self.enabled {
-            return;
-        }
-        let mut err = std::io::stderr().lock();
-        let _ = write!(err, "\r\x1b[2K{}", ProgressBar::text(done, total, last));
-        let _ = err.flush();
-        self.drawn = true;
-    }
-
-    /// Erases the bar.
-    pub fn clear(&mut self) {
-        if self.enabled && self.drawn {
-            let mut err = std::io::stderr().lock();
-            let _ = write!(err, "\r\x1b[2K");
-            let _ = err.flush();
-            self.drawn = false;
-        }
-    }
+pub fn progress_bar_text(done: usize, total: usize, last: &str) -> String {
+    const WIDTH: usize = 24;
+    let filled = (done * WIDTH)
+        .checked_div(total)
+        .unwrap_or(WIDTH)
+        .min(WIDTH);
+    format!(
+        "[{}{}] {done:>4}/{total}  {last}",
+        "#".repeat(filled),
+        "-".repeat(WIDTH - filled)
+    )
 }
 
 /// The summary table printed at the end of `cape-sim run`.

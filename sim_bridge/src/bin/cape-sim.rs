@@ -339,13 +339,10 @@ fn bench(args: BenchArgs) -> anyhow::Result<i32> {
             shutdown_signal().await;
             let _ = stop.send(true);
         });
-        let mut bar = cape_sim::status::ProgressBar::for_stderr();
+        let mut bar = StatusLine::for_stderr();
         let mut progress = |done: usize, total: usize, r: &bench::EpisodeResult| {
-            bar.update(
-                done,
-                total,
-                &format!("{} {} {:?}", r.method, r.episode, r.outcome),
-            );
+            let last = format!("{} {} {:?}", r.method, r.episode, r.outcome);
+            bar.draw(&cape_sim::status::progress_bar_text(done, total, &last));
         };
         let results = bench::run_bench(&opts, &prepared, &mut progress, stopped).await;
         bar.clear();
