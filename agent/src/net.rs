@@ -346,11 +346,7 @@ impl Link {
                     let key = sample.key_expr().as_str();
                     let bytes = sample.payload().to_bytes();
                     match decode::<Tick>(&bytes, None) {
-                        Ok(tick) => {
-                            if t.try_send(SimInput::Tick(tick)).is_err() {
-                                d.overflow.fetch_add(1, Ordering::Relaxed);
-                            }
-                        }
+                        Ok(tick) => deliver(&t, &d, SimInput::Tick(tick)),
                         Err(e) => d.count(key, &e),
                     }
                 })
@@ -366,11 +362,7 @@ impl Link {
                     let key = sample.key_expr().as_str();
                     let bytes = sample.payload().to_bytes();
                     match decode::<VehicleState>(&bytes, Some(&me)) {
-                        Ok(s) => {
-                            if tx.try_send(SimInput::State(s)).is_err() {
-                                d.overflow.fetch_add(1, Ordering::Relaxed);
-                            }
-                        }
+                        Ok(s) => deliver(&tx, &d, SimInput::State(s)),
                         Err(e) => d.count(key, &e),
                     }
                 })
@@ -402,8 +394,42 @@ impl Link {
     }
 }
 
-fn deliver(tx: &mpsc::Sender<Inbound>, drops: &DropCounters, ev: Inbound) {
-    if tx.try_send(ev).is_err() {
-        drops.overflow.fetch_add(1, Ordering::Relaxed);
+/// Hands one message to the agent's loop. A full queue is an overflow (the loop is too far
+/// behind and the message is lost); a closed one means the loop has ended and the agent is
+/// shutting down, so nothing that could still be used is lost and nothing is counted.
+fn deliver<T>(tx: &mpsc::Sender<T>, drops: &DropCounters, msg: T) {
+    match tx.try_send(msg) {
+        Ok(()) => {}
+        Err(mpsc::error::TrySendError::Full(_)) => {
+            drops.overflow.fetch_add(1, Ordering::Relaxed);
+        }
+        Err(mpsc::error::TrySendError::Closed(_)) => {
+            tracing::trace!("a message arrived after the agent's loop ended");
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_full_queue_counts_an_overflow_and_a_closed_one_does_not() {
+        let drops = DropCounters::default();
+        let (tx, rx) = mpsc::channel(1);
+        deliver(&tx, &drops, 1_u8);
+        deliver(&tx, &drops, 2_u8);
+        assert_eq!(
+            drops.snapshot().overflow,
+            1,
+            "the second message found the queue full"
+        );
+        drop(rx);
+        deliver(&tx, &drops, 3_u8);
+        assert_eq!(
+            drops.snapshot().total(),
+            1,
+            "a message after the loop ended is not a drop"
+        );
     }
 }

@@ -119,7 +119,13 @@ async fn head_on_in_an_aisle() {
     assert!(decisions >= 2, "every member logged its decisions");
     for r in reports.values() {
         assert!(r.negotiations >= 1, "{} negotiated", r.id);
-        assert_eq!(r.drops.total(), 0, "{} dropped nothing", r.id);
+        assert_eq!(
+            r.drops.total(),
+            0,
+            "{} dropped nothing: {:?}",
+            r.id,
+            r.drops
+        );
     }
 }
 
