@@ -6,11 +6,13 @@
 //! Plain computation: no I/O, no clock except the latency it measures. The agent runs it on
 //! a blocking thread so its loop keeps answering the network.
 
+use crate::llm::{HttpChat, LlmSetupError};
 use cape_negotiation::backend::{
     BackendError, Goal, GoalContext, InferredGoal, InstructionContext, LanguageBackend, PeerTrack,
     ProgramContext, Situation, Spoken, Step, UtteranceContext,
 };
 use cape_negotiation::offline::OfflineBackend;
+use cape_negotiation::openai::OpenAiBackend;
 use cape_planner::collision::World;
 use cape_planner::dsl::{self, Limits};
 use cape_planner::fleet::{Backend, LanguageConfig, LanguageStep};
@@ -91,15 +93,15 @@ impl std::fmt::Display for Method {
 /// Why the language set cannot be built from a fleet's `[language]` table.
 #[derive(Debug, thiserror::Error)]
 pub enum LanguageSetupError {
-    /// A step asks for the OpenAI-compatible backend, which this build does not include.
-    #[error(
-        "the {step} step asks for backend \"openai\", which this build of cape-agent does not \
-         include yet; use backend = \"offline\""
-    )]
-    OpenAiNotBuilt {
+    /// A step asks for the OpenAI-compatible backend but no endpoint is configured.
+    #[error("the {step} step asks for backend \"openai\" but there is no [language.openai] table")]
+    NoEndpoint {
         /// The step's key in the fleet file.
         step: &'static str,
     },
+    /// The endpoint's settings cannot be used.
+    #[error(transparent)]
+    Endpoint(#[from] LlmSetupError),
 }
 
 /// The backend of each language step, with the offline backend to fall back on (§7: on any
@@ -138,14 +140,28 @@ impl Languages {
         }
     }
 
-    /// The backends a fleet's `[language]` table asks for.
+    /// The backends a fleet's `[language]` table asks for: one `openai` backend (one HTTP
+    /// client, one token count) shared by every step that names it, offline for the rest.
     pub fn from_config(cfg: &LanguageConfig) -> Result<Languages, LanguageSetupError> {
+        let mut langs = Languages::offline();
+        let Some(first) = LanguageStep::ALL
+            .into_iter()
+            .find(|s| cfg.backend_for(*s) == Backend::Openai)
+        else {
+            return Ok(langs);
+        };
+        let endpoint = cfg
+            .openai
+            .as_ref()
+            .ok_or(LanguageSetupError::NoEndpoint { step: first.key() })?;
+        let chat = Arc::new(HttpChat::from_config(endpoint)?);
+        let openai: Arc<dyn LanguageBackend> = Arc::new(OpenAiBackend::new(chat, endpoint.images));
         for step in LanguageStep::ALL {
             if cfg.backend_for(step) == Backend::Openai {
-                return Err(LanguageSetupError::OpenAiNotBuilt { step: step.key() });
+                langs = langs.with_backend(step_of(step), openai.clone());
             }
         }
-        Ok(Languages::offline())
+        Ok(langs)
     }
 
     /// Does the per-map work up front (the offline backend's cost-to-go fields), so the
@@ -203,8 +219,15 @@ impl Languages {
     ) -> Result<(T, StepBackend), BackendError> {
         let started = Instant::now();
         let chosen = self.backend(step);
+        // The step's tokens: the backend's count before and after (an agent runs one
+        // language step at a time per backend, so the difference is this step's).
+        let tokens_before = chosen.usage().total();
+        let outcome = run(chosen.as_ref());
+        let tokens = chosen.usage().total().saturating_sub(tokens_before);
         let mut record = StepBackend::new(chosen.name());
-        match run(chosen.as_ref()) {
+        record.model = chosen.model().map(str::to_string);
+        record.tokens = (tokens > 0).then_some(tokens);
+        match outcome {
             Ok(v) => {
                 record.latency_ms = Some(started.elapsed().as_millis() as u64);
                 Ok((v, record))
@@ -212,13 +235,26 @@ impl Languages {
             Err(e) if chosen.name() != self.offline.name() => {
                 tracing::warn!(%step, backend = chosen.name(), error = %e, "falling back to offline");
                 let v = run(self.offline.as_ref())?;
+                let failed = record;
                 record = StepBackend::new(self.offline.name());
-                record.fallback = Some(format!("{}: {e}", chosen.name()));
+                record.fallback = Some(format!("{}: {e}", failed.backend));
+                record.model = failed.model;
+                record.tokens = failed.tokens;
                 record.latency_ms = Some(started.elapsed().as_millis() as u64);
                 Ok((v, record))
             }
             Err(e) => Err(e),
         }
+    }
+}
+
+/// The backend trait's name for a fleet file's language step.
+fn step_of(step: LanguageStep) -> Step {
+    match step {
+        LanguageStep::Utterance => Step::Utterance,
+        LanguageStep::Goal => Step::Goal,
+        LanguageStep::Instruction => Step::Instruction,
+        LanguageStep::Program => Step::Program,
     }
 }
 

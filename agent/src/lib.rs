@@ -8,6 +8,7 @@ pub mod body;
 pub mod cape;
 pub mod guard;
 pub mod lifecycle;
+pub mod llm;
 pub mod net;
 pub mod peers;
 pub mod zenoh_config;

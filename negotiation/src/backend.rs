@@ -296,6 +296,11 @@ pub trait LanguageBackend: Send + Sync {
     /// The CaPE DSL program text for me (design §5); the verifier parses and checks it.
     fn program(&self, ctx: &ProgramContext<'_>) -> Result<String, BackendError>;
 
+    /// The model behind the backend, for the decision log (`None` without a model).
+    fn model(&self) -> Option<&str> {
+        None
+    }
+
     /// Tokens used so far, cumulative (zeros for a backend without a model).
     fn usage(&self) -> TokenUsage {
         TokenUsage::default()

@@ -119,6 +119,7 @@ pub mod backend;
 pub mod config;
 pub mod negotiator;
 pub mod offline;
+pub mod openai;
 pub mod rules;
 pub mod time;
 

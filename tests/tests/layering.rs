@@ -67,8 +67,17 @@ fn planner_knows_no_network() {
 }
 
 #[test]
-fn agent_does_pull_in_zenoh() {
-    // The check above can fail: the same closure on the agent finds Zenoh.
+fn negotiation_knows_no_network() {
+    // Sans-IO: the openai backend's prompts and parsing live here, its HTTP client in the
+    // agent (behind `ChatTransport`).
+    assert_free_of_network("cape-negotiation");
+}
+
+#[test]
+fn agent_does_pull_in_zenoh_and_http() {
+    // The checks above can fail: the same closure on the agent finds Zenoh and reqwest.
     let graph = lock_graph();
-    assert!(closure(&graph, "cape-agent").contains("zenoh"));
+    let deps = closure(&graph, "cape-agent");
+    assert!(deps.contains("zenoh"));
+    assert!(deps.contains("reqwest"));
 }
