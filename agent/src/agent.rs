@@ -24,8 +24,8 @@ use cape_planner::fleet::Fleet;
 use cape_planner::geom::Pose;
 use cape_planner::map::PlaceKind;
 use cape_protocol::{
-    AgentId, Decision, FleetId, HeardUtterance, Motion, SeqCounter, SessionId, VehicleStatus,
-    PROTOCOL_VERSION,
+    AgentId, Backends, Decision, FleetId, HeardUtterance, Motion, SeqCounter, SessionId,
+    VehicleStatus, PROTOCOL_VERSION,
 };
 use std::collections::VecDeque;
 use std::future::Future;
@@ -279,6 +279,7 @@ pub async fn run_agent(
         plan: None,
         expect: None,
         planning: false,
+        spoken_with: None,
         queued_round: None,
         deferred_round: None,
         first_by_round: std::collections::HashMap::new(),
@@ -361,6 +362,7 @@ enum JobDone {
         session: SessionId,
         turn: u32,
         text: String,
+        backend: cape_protocol::StepBackend,
     },
     Round {
         plan: Box<RoundPlan>,
@@ -394,6 +396,9 @@ struct Vehicle {
     expect: Option<usize>,
     /// A CaPE round is being computed.
     planning: bool,
+    /// Who wrote my latest utterance, and in which session: it goes into that session's
+    /// decision (tokens, fallback), since the round's own steps come later.
+    spoken_with: Option<(SessionId, cape_protocol::StepBackend)>,
     /// A negotiation round that completed while another was planning: it runs next.
     queued_round: Option<QueuedRound>,
     /// Lockstep: a round asked for before the step's poses were all in; it starts at the
@@ -610,17 +615,21 @@ impl Vehicle {
                 session,
                 turn,
                 text,
-            } => match self
-                .negotiator
-                .submit_utterance(&session, turn, &text, self.now())
-            {
-                Ok(actions) => actions,
-                Err(refused) => {
-                    tracing::info!(%session, error = %refused.error, "utterance not sent");
-                    // The deadline that made it late may have ended the round.
-                    refused.actions
+                backend,
+            } => {
+                self.spoken_with = Some((session.clone(), backend));
+                match self
+                    .negotiator
+                    .submit_utterance(&session, turn, &text, self.now())
+                {
+                    Ok(actions) => actions,
+                    Err(refused) => {
+                        tracing::info!(%session, error = %refused.error, "utterance not sent");
+                        // The deadline that made it late may have ended the round.
+                        refused.actions
+                    }
                 }
-            },
+            }
             JobDone::Round {
                 plan,
                 session,
@@ -684,12 +693,19 @@ impl Vehicle {
             seq: self.log_seq.next_seq(),
             step: Some(step),
             stamp_ms: None,
-            session,
             utterances: heard,
             inferred_goals: inferred,
             instruction: plan.instruction.clone(),
             program: plan.program.clone(),
-            backend: plan.backends.clone(),
+            backend: Backends {
+                utterance: self
+                    .spoken_with
+                    .take()
+                    .filter(|(s, _)| Some(s) == session.as_ref())
+                    .map(|(_, b)| b),
+                ..plan.backends.clone()
+            },
+            session,
             report: plan.published_report(),
         }
     }
@@ -781,6 +797,7 @@ impl Vehicle {
                 session,
                 turn,
                 text,
+                backend,
             });
         });
     }

@@ -1,6 +1,7 @@
 //! `cape-sim bench`: a tiny suite end to end (real agents in-process, two methods, the
 //! table, `--json` and the run folders), an episode that cannot run reported as crashed while
-//! the others run, and bad input refused before any episode runs.
+//! the others run, bad input refused before any episode runs, and `cape-llm` against a
+//! mocked LLM (a real HTTP server on 127.0.0.1) with its tokens in the table.
 
 mod harness;
 
@@ -203,4 +204,102 @@ fn bad_input_is_refused_before_any_episode_runs() {
         err.contains("missing.toml") && err.contains("cannot read suite"),
         "{err}"
     );
+}
+
+/// A scripted stand-in for a model: answers each step from the `Task: … for <id>.` line
+/// its prompt starts with.
+fn scripted_llm(req: &wiremock::Request) -> wiremock::ResponseTemplate {
+    let body: serde_json::Value = serde_json::from_slice(&req.body).unwrap_or_default();
+    let content = &body["messages"][1]["content"];
+    let text = content
+        .as_str()
+        .or_else(|| content[0]["text"].as_str())
+        .unwrap_or_default();
+    let task = text.lines().next().unwrap_or_default();
+    let me = task
+        .rsplit(" for ")
+        .next()
+        .unwrap_or_default()
+        .trim_end_matches('.');
+    let answer = if task.contains("utterance") {
+        "Driving straight ahead in my lane; no need to wait.".to_string()
+    } else if task.contains("goal inference") {
+        "car_1: P1 (0.9)\ncar_2: P2 (0.9)".to_string()
+    } else if task.contains("instruction") {
+        "Go; the other vehicle keeps its lane.".to_string()
+    } else {
+        format!("select_path(0, \"{me}\")")
+    };
+    wiremock::ResponseTemplate::new(200).set_body_json(serde_json::json!({
+        "choices": [{"index": 0, "message": {"role": "assistant", "content": answer}}],
+        "usage": {"prompt_tokens": 700, "completion_tokens": 20}
+    }))
+}
+
+#[test]
+fn cape_llm_runs_against_the_configured_endpoint_and_counts_tokens() {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("a runtime");
+    // The server runs on its own thread; the runtime only drives set-up and inspection.
+    let server = rt.block_on(wiremock::MockServer::start());
+    rt.block_on(
+        wiremock::Mock::given(wiremock::matchers::method("POST"))
+            .respond_with(scripted_llm)
+            .mount(&server),
+    );
+    let dir = temp_dir("bench_llm");
+    std::fs::copy(fixture("open_lot.toml"), dir.join("open_lot.toml")).expect("map");
+    let fleet = std::fs::read_to_string(fixture("open_2car.toml")).expect("fleet");
+    std::fs::write(
+        dir.join("open_llm.toml"),
+        format!(
+            "{fleet}\n[language]\nbackend = \"offline\"\n[language.openai]\n\
+             base_url = \"{}/v1\"\nmodel = \"scripted\"\ntimeout_s = 10\n",
+            server.uri()
+        ),
+    )
+    .expect("fleet file");
+    let suite = dir.join("llm_suite.toml");
+    std::fs::write(
+        &suite,
+        "name = \"llm\"\nfleet = \"open_llm.toml\"\n\n[[episode]]\nname = \"lanes\"\n\
+         agents = [\n  { id = \"car_1\", start = [600, 600, 0], goal = \"P1\" },\n  \
+         { id = \"car_2\", start = [600, 1000, 0], goal = \"P2\" },\n]\n",
+    )
+    .expect("suite file");
+    let json = dir.join("results.json");
+    let o = cape_sim()
+        .arg("bench")
+        .arg(&suite)
+        .args(["--method", "cape-llm", "--json"])
+        .arg(&json)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .output()
+        .expect("run");
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{stdout}\n{stderr}");
+    let row = stdout
+        .lines()
+        .find(|l| l.starts_with("cape-llm"))
+        .unwrap_or_else(|| panic!("no cape-llm row:\n{stdout}"));
+    assert!(row.contains(" 100.0 "), "{row}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("parse");
+    let m = &report["methods"][0];
+    assert_eq!(m["method"], "cape-llm");
+    let tokens = m["tokens_per_episode"].as_f64().expect("tokens");
+    let requests = rt
+        .block_on(server.received_requests())
+        .expect("recorded")
+        .len();
+    assert!(
+        requests >= 2,
+        "the agents asked the model ({requests} requests)"
+    );
+    // Every answer used 720 tokens, and each vehicle's count is in the episode's total.
+    assert_eq!(tokens, 720.0 * requests as f64, "{row}");
 }

@@ -343,6 +343,14 @@ async fn a_whole_episode_with_the_mocked_llm() {
                 "the utterances were the model's"
             );
         }
+        assert!(
+            by_model.iter().any(|d| d
+                .backend
+                .utterance
+                .as_ref()
+                .is_some_and(|u| u.backend == "openai" && u.tokens == Some(1050))),
+            "{id}'s decision names who wrote its utterance, with the tokens"
+        );
         let r = &reports[id];
         assert!(r.negotiations >= 1);
         assert!(r.tokens >= 1050, "{id} counted its tokens: {}", r.tokens);
