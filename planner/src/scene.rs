@@ -67,6 +67,9 @@ pub struct ScenePeer {
     pub pose: Pose,
     /// What it is going to do.
     pub intent: PeerIntent,
+    /// The poses it has announced, oldest first (the scene's optional `history`): what a
+    /// member sees for goal inference, drawn by the trajectory view. May be empty.
+    pub history: PosePath,
 }
 
 /// What a scene says about a peer's future.
@@ -249,6 +252,8 @@ struct RawPeer {
     goal: Option<PlaceRef>,
     #[serde(default)]
     path: Option<Vec<Vec<f64>>>,
+    #[serde(default)]
+    history: Option<Vec<Vec<f64>>>,
 }
 
 #[derive(Deserialize, Default)]
@@ -455,7 +460,16 @@ fn validate(src: &JsonSource<'_>, raw: RawScene, base_dir: &Path) -> Result<Scen
                 &params.vehicle,
             )?),
         };
-        peers.push(ScenePeer { id, pose, intent });
+        let history = match &p.history {
+            None => vec![],
+            Some(raw) => check_history(src, &field("history"), raw)?,
+        };
+        peers.push(ScenePeer {
+            id,
+            pose,
+            intent,
+            history,
+        });
     }
 
     Ok(Scene {
@@ -506,6 +520,42 @@ fn check_vehicle_pose(
         },
     )
     .map_err(|problem| SceneError::Agent { at, problem })
+}
+
+/// A peer's announced poses: at most MAX_WAYPOINTS poses of three finite numbers (steps
+/// may be of any length: poses are announced at the peer's rate, not the planner's).
+fn check_history(
+    src: &JsonSource<'_>,
+    base: &[Seg],
+    raw: &[Vec<f64>],
+) -> Result<PosePath, SceneError> {
+    if raw.len() > MAX_WAYPOINTS {
+        return Err(SceneError::BadPath {
+            at: src.at(base),
+            reason: format!("history: at most {MAX_WAYPOINTS} poses, got {}", raw.len()),
+        });
+    }
+    let mut out = Vec::with_capacity(raw.len());
+    for (j, w) in raw.iter().enumerate() {
+        let mut at = base.to_vec();
+        at.push(Seg::Index(j));
+        let [x, y, theta] = w.as_slice() else {
+            return Err(SceneError::WrongLength {
+                at: src.at(&at),
+                expected: "a pose [x, y, theta]",
+                got: w.len(),
+            });
+        };
+        let pose = Pose::new(*x, *y, *theta);
+        if !pose.is_finite() {
+            return Err(SceneError::BadPath {
+                at: src.at(&at),
+                reason: format!("history: pose {j} is not finite"),
+            });
+        }
+        out.push(pose);
+    }
+    Ok(out)
 }
 
 /// A path given in the scene: 1..=MAX_WAYPOINTS waypoints of three finite numbers, starting

@@ -116,6 +116,9 @@ pub enum RenderFileError {
     /// The scene file is invalid (names file, line and field).
     #[error("{0}")]
     Scene(#[from] cape_planner::scene::SceneError),
+    /// The view cannot be drawn from this file (says why).
+    #[error("{0}")]
+    View(String),
     /// The renderer failed.
     #[error("{0}")]
     Render(#[from] cape_planner::render::RenderError),
@@ -131,13 +134,44 @@ impl RenderFileError {
     }
 }
 
+/// Which picture `cape-sim render` draws.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum View {
+    /// A fleet's vehicles at their starts with their goals, or a scene's agent with its
+    /// candidates and the peers' paths: the program step's picture.
+    #[default]
+    Context,
+    /// A scene peer's trajectory view (its `history`): the goal-inference picture.
+    Trajectory {
+        /// The peer.
+        peer: String,
+    },
+}
+
 /// Draws a fleet file (`*.toml`: vehicles at their starts, with goals) or a scene file
-/// (`*.json`: as `cape-plan` sees it) as a PNG.
-pub fn render_file(path: &Path) -> Result<Vec<u8>, RenderFileError> {
-    let scene = if path.extension().is_some_and(|e| e == "json") {
-        RenderScene::from_scene(&Scene::load(path)?)
-    } else {
-        fleet_scene(&Fleet::load(path)?)
+/// (`*.json`: as `cape-plan` sees it) as a PNG; the trajectory view needs a scene file.
+pub fn render_file(path: &Path, view: &View) -> Result<Vec<u8>, RenderFileError> {
+    let is_scene = path.extension().is_some_and(|e| e == "json");
+    let scene = match view {
+        View::Context if is_scene => RenderScene::from_scene(&Scene::load(path)?),
+        View::Context => fleet_scene(&Fleet::load(path)?),
+        View::Trajectory { .. } if !is_scene => {
+            return Err(RenderFileError::View(format!(
+                "{}: the trajectory view needs a scene file (.json) with the peer's history",
+                path.display()
+            )))
+        }
+        View::Trajectory { peer } => {
+            let scene = Scene::load(path)?;
+            RenderScene::trajectory_from_scene(&scene, peer).ok_or_else(|| {
+                let known: Vec<&str> = scene.peers.iter().map(|p| p.id.as_str()).collect();
+                RenderFileError::View(format!(
+                    "{}: no peer {peer:?} (peers: {})",
+                    path.display(),
+                    known.join(", ")
+                ))
+            })?
+        }
     };
     Ok(render_png(&scene, &RenderOptions::default())?)
 }

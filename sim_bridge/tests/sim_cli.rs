@@ -165,3 +165,72 @@ fn run_writes_the_folder_and_prints_the_summary() {
         "multi-process and in-process give the same trace"
     );
 }
+
+#[test]
+fn render_draws_the_context_and_the_trajectory_view() {
+    let dir = temp_dir("render");
+    let map = std::fs::canonicalize(shipped("maps/parking_lot.toml")).expect("map");
+    let scene = dir.join("seen.json");
+    std::fs::write(
+        &scene,
+        format!(
+            r#"{{"map": {map:?},
+  "agent": {{"id": "car_1", "pose": [1200, 905, 0], "goal": "4"}},
+  "peers": [{{"id": "car_2", "pose": [2500, 905, 180], "goal": "1",
+              "history": [[3100, 1500, -90], [3150, 1100, -80], [2900, 905, 180]]}}]}}"#
+        ),
+    )
+    .expect("scene");
+    let render = |args: &[&str], file: &std::path::Path, png: &std::path::Path| {
+        let o = cape_sim()
+            .arg("render")
+            .arg(file)
+            .arg("--png")
+            .arg(png)
+            .args(args)
+            .output()
+            .expect("run");
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let pngs: Vec<Vec<u8>> = [
+        (vec![], shipped("parking_lot_2car.toml")),
+        (vec![], scene.clone()),
+        (vec!["--view", "trajectory", "--of", "car_2"], scene.clone()),
+        (vec!["--view", "trajectory", "--of", "car_2"], scene.clone()),
+    ]
+    .iter()
+    .enumerate()
+    .map(|(i, (args, file))| {
+        let png = dir.join(format!("{i}.png"));
+        let (code, err) = render(args, file, &png);
+        assert_eq!(code, Some(0), "{args:?}: {err}");
+        let bytes = std::fs::read(&png).expect("png written");
+        assert!(bytes.starts_with(b"\x89PNG\r\n\x1a\n"), "{args:?}");
+        bytes
+    })
+    .collect();
+    assert_ne!(pngs[1], pngs[2], "the trajectory view is another picture");
+    assert_eq!(pngs[2], pngs[3], "drawing is deterministic");
+
+    let png = dir.join("x.png");
+    let (code, err) = render(&["--view", "trajectory", "--of", "car_9"], &scene, &png);
+    assert_eq!(code, Some(2));
+    assert!(
+        err.contains("no peer \"car_9\"") && err.contains("car_2"),
+        "{err}"
+    );
+    let (code, err) = render(
+        &["--view", "trajectory", "--of", "car_2"],
+        &shipped("parking_lot_2car.toml"),
+        &png,
+    );
+    assert_eq!(code, Some(2));
+    assert!(err.contains("needs a scene file"), "{err}");
+    let (code, err) = render(&["--view", "trajectory"], &scene, &png);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--of"), "{err}");
+    assert!(!png.exists(), "nothing written on bad input");
+}

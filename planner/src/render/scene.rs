@@ -270,6 +270,26 @@ impl RenderScene {
         out
     }
 
+    /// The trajectory view of peer `peer` of a scene file, for goal inference: every vehicle
+    /// at its pose, and the peer's announced `history` (ending at its pose) from a start
+    /// marker to a current marker. `None` when the scene has no such peer.
+    pub fn trajectory_from_scene(scene: &Scene, peer: &str) -> Option<Self> {
+        let p = scene.peers.iter().find(|p| p.id == peer)?;
+        let fp = scene.params.vehicle.footprint;
+        let mut out = RenderScene::for_map(&scene.map)
+            .with_title(format!("{}: where {peer} has been", scene.map.name))
+            .with_vehicle(scene.agent.id.clone(), scene.agent.pose, fp);
+        for q in &scene.peers {
+            out = out.with_vehicle(q.id.clone(), q.pose, fp);
+        }
+        let mut trail = p.history.clone();
+        if trail.last() != Some(&p.pose) {
+            trail.push(p.pose);
+        }
+        let start = trail.first().copied().unwrap_or(p.pose);
+        Some(out.with_trajectory_view(start, trail, p.pose))
+    }
+
     /// Sets the title line.
     pub fn with_title(mut self, title: impl Into<String>) -> Self {
         self.title = Some(title.into());

@@ -51,6 +51,13 @@ enum Cmd {
         /// Where to write the PNG.
         #[arg(long)]
         png: PathBuf,
+        /// `context` (the default: starts and goals, or a scene's candidates and peer
+        /// paths) or `trajectory` (a scene peer's history, for goal inference; with --of).
+        #[arg(long, default_value = "context", value_parser = ["context", "trajectory"])]
+        view: String,
+        /// The scene peer whose trajectory view to draw.
+        #[arg(long, required_if_eq("view", "trajectory"))]
+        of: Option<String>,
     },
 }
 
@@ -158,7 +165,18 @@ fn main() {
                 e.exit_code()
             }
         },
-        Cmd::Render { file, png } => match cape_sim::render::render_file(&file) {
+        Cmd::Render {
+            file,
+            png,
+            view,
+            of,
+        } => match cape_sim::render::render_file(
+            &file,
+            &match (view.as_str(), of) {
+                ("trajectory", Some(peer)) => cape_sim::render::View::Trajectory { peer },
+                _ => cape_sim::render::View::Context,
+            },
+        ) {
             Ok(bytes) => match std::fs::write(&png, bytes) {
                 Ok(()) => {
                     println!("{}", png.display());
