@@ -231,7 +231,14 @@ pub async fn run_agent(
         // for the round, so a slow (loaded) machine must not turn a slow member into a
         // skipped one: that would change the episode.
         turn_deadline_ms: if lockstep {
-            LOCKSTEP_TURN_MS
+            // A model writing the utterance has its whole step budget before the turn is
+            // given up on.
+            match (&fleet.language.openai, fleet.language.utterance) {
+                (Some(o), cape_planner::fleet::Backend::Openai) if o.timeout_s.is_finite() => {
+                    LOCKSTEP_TURN_MS.max((o.timeout_s * 1000.0) as u64 + 1_000)
+                }
+                _ => LOCKSTEP_TURN_MS,
+            }
         } else {
             cape_negotiation::Config::default().turn_deadline_ms
         },

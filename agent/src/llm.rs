@@ -18,6 +18,7 @@ use cape_negotiation::backend::{BackendError, Step, TokenUsage};
 use cape_negotiation::openai::chat::{ChatTransport, Message};
 use cape_planner::fleet::OpenAiConfig;
 use serde::{Deserialize, Serialize};
+use std::error::Error as _;
 use std::sync::{Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
@@ -201,7 +202,9 @@ impl HttpChat {
                     return Err(BackendError::Timeout { seconds: budget_s });
                 }
                 Err(e) => {
-                    last_failure = format!("request to {} failed: {}", self.url, error_chain(&e));
+                    // reqwest's own message repeats the URL; its sources say why.
+                    let why = e.source().map_or_else(|| e.to_string(), error_chain);
+                    last_failure = format!("request to {} failed: {why}", self.url);
                     backoff(attempt)
                 }
                 Ok(resp) => {

@@ -1103,6 +1103,34 @@ mod tests {
     }
 
     #[test]
+    fn a_peer_history_is_read_and_checked() {
+        let peer = |history: &str| {
+            format!(
+                r#"{{"id": "car_2", "pose": [2800, 905, 180], "goal": "1", "history": {history}}}"#
+            )
+        };
+        let agent = r#"{"id": "car_1", "pose": [1200, 905, 0], "goal": "4"}"#;
+        let ok = load(&scene(
+            agent,
+            &[&peer("[[3000, 905, 180], [2900, 905, 180]]")],
+            "{}",
+        ))
+        .expect("loads");
+        assert_eq!(ok.peers[0].history.len(), 2);
+        assert_eq!(ok.peers[0].history[1].x, 2900.0);
+        let (_, m) = err(&scene(agent, &[&peer("[[3000, 905]]")], "{}"));
+        assert_msg(
+            &m,
+            "s.json:5: peer \"car_2\": key history: expected a pose [x, y, theta], got 2 numbers",
+        );
+        let (_, m) = err(&scene(agent, &[&peer("[[1e400, 905, 0]]")], "{}"));
+        assert!(
+            m.starts_with("s.json:"),
+            "a number out of range names the place: {m}"
+        );
+    }
+
+    #[test]
     fn missing_fields() {
         let (_, m) = err(&scene(
             r#"{"id": "car_1", "pose": [1200, 905, 0]}"#,

@@ -41,16 +41,17 @@ pub fn fenced_block(text: &str) -> Option<String> {
 /// Markdown emphasis, on one line, cut at a sentence end within [`MAX_SENTENCE_TEXT`].
 pub fn sentence(step: Step, text: &str) -> Result<String, BackendError> {
     let body = fenced_block(text).unwrap_or_else(|| text.to_string());
+    let wrapping = |c: char| c == '"' || c == '\'' || c == '*' || c == '`' || c.is_whitespace();
     let mut lines = body
         .lines()
-        .map(str::trim)
+        .map(|l| l.trim_matches(wrapping))
         .filter(|l| !l.is_empty())
         .map(strip_label)
         .filter(|l| !l.is_empty());
     // The first non-empty line is the answer; later lines are usually the model explaining.
     let first = lines.next().unwrap_or_default();
     let clean: String = first
-        .trim_matches(|c: char| c == '"' || c == '\'' || c == '*' || c == '`' || c.is_whitespace())
+        .trim_matches(wrapping)
         .chars()
         .map(|c| if c.is_control() { ' ' } else { c })
         .collect();
@@ -222,6 +223,28 @@ fn short(text: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// Any text at all: an answer or a refusal, never a panic, and within the caps.
+        #[test]
+        fn any_answer_is_read_or_refused_within_the_caps(text in "(?s).{0,2000}", lines in 0usize..200) {
+            let text = format!("{text}\n{}", "wait(1, 2, \"car_1\")\n".repeat(lines));
+            if let Ok(s) = sentence(Step::Utterance, &text) {
+                prop_assert!(s.chars().count() <= MAX_SENTENCE_TEXT);
+                prop_assert!(!s.contains('\n'));
+            }
+            if let Ok(p) = program(&text) {
+                prop_assert!(p.lines().count() <= MAX_PROGRAM_LINES);
+                prop_assert!(p.lines().all(looks_like_call));
+            }
+            let places = ["1", "8", "A", "exit_1"];
+            if let Some(g) = goal_for(&text, "car_2", &places, true) {
+                prop_assert!(places.contains(&g.place.as_str()));
+                prop_assert!(g.confidence.is_none_or(|c| (0.0..=1.0).contains(&c)));
+            }
+        }
+    }
 
     #[test]
     fn fences_labels_and_quotes_are_stripped() {

@@ -317,7 +317,7 @@ fn write_me(u: &mut String, s: &Situation<'_>) {
 
 fn write_peers(u: &mut String, s: &Situation<'_>, members_only: bool) {
     for p in &s.peers {
-        if members_only && !s.members.iter().any(|m| *m == p.id) {
+        if members_only && !s.members.contains(&p.id) {
             continue;
         }
         let _ = writeln!(u, "{} is at {}.", p.id, fmt_pose(&p.pose));
