@@ -1133,7 +1133,8 @@ impl Vehicle {
         // has held this vehicle for max_hold_steps, it is taken where it was last seen, so
         // a vehicle never waits forever for a peer that is gone (§7.9).
         let trust_lost = self.lost_holds >= self.fleet.world.max_hold_steps;
-        let me_moving = guard::in_motion(self.history.iter());
+        let map = &self.fleet.map;
+        let my_activity = guard::activity(self.history.iter(), map);
         let me = self.id.as_str();
         let verdict =
             guard::check_step(&self.fleet.vehicle, &s.pose, &next, &self.peers, |id, p| {
@@ -1157,8 +1158,8 @@ impl Vehicle {
                 let mine = !p.alive
                     || standing
                     || guard::right_of_way(
-                        me_moving,
-                        guard::in_motion(p.history.iter()),
+                        my_activity,
+                        guard::activity(p.history.iter(), map),
                         self.first_by_round.get(id).copied(),
                         me,
                         id,

@@ -23,6 +23,7 @@
 use crate::peers::{PeerState, PeerTable};
 use cape_planner::collision::{footprint_gap, step_separation, SEPARATION_TOLERANCE};
 use cape_planner::geom::{Footprint, Pose, VehicleParams};
+use cape_planner::map::{Map, PlaceKind};
 
 /// At most this many steps' worth of unseen motion grow a stale peer, so a peer that went
 /// silent long ago does not swell to fill the map (its neighbours still keep clear of it).
@@ -159,20 +160,54 @@ pub fn in_motion<'a>(history: impl DoubleEndedIterator<Item = &'a Pose>) -> bool
         .any(|w| w[0].distance(w[1]) > 1e-6 || (w[0].theta - w[1].theta).abs() > 1e-6)
 }
 
+/// Where a vehicle stands in traffic, for the right of way: later variants go first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Activity {
+    /// Standing in a parking or charging bay: parked, or waiting to pull out.
+    Parked,
+    /// Standing anywhere else (held, waiting its turn).
+    Standing,
+    /// Moved within the last [`STANDING_STEPS`] steps.
+    Moving,
+}
+
+/// How close to a bay's pose counts as standing in it, map units.
+pub const IN_BAY_TOLERANCE: f64 = 1.0;
+
+/// The [`Activity`] of the vehicle whose recent poses are `history` (oldest first), on
+/// `map`. Both sides of a pair compute it alike from the announced poses and the shared map.
+pub fn activity<'a>(history: impl DoubleEndedIterator<Item = &'a Pose>, map: &Map) -> Activity {
+    let recent: Vec<&Pose> = history.rev().take(STANDING_STEPS + 1).collect();
+    if in_motion(recent.iter().rev().copied()) {
+        return Activity::Moving;
+    }
+    let in_bay = recent.first().is_some_and(|now| {
+        map.places
+            .iter()
+            .any(|p| p.kind != PlaceKind::Exit && p.pose.distance(now) <= IN_BAY_TOLERANCE)
+    });
+    if in_bay {
+        Activity::Parked
+    } else {
+        Activity::Standing
+    }
+}
+
 /// Does `a` have the right of way over `b`? Identical on both sides, as long as they see the
-/// same poses and share the negotiated order: a vehicle in motion goes before one standing
-/// (a parked car never blocks traffic, and one pulling out waits for a gap); otherwise the
-/// earlier of the two in the priority order of their latest negotiation round
+/// same poses and share the negotiated order: a vehicle in motion goes before one standing,
+/// and one standing in the aisle before one standing in a bay (a parked car never blocks
+/// traffic, and one pulling out waits for a gap; a car held beside a parked one may pass it);
+/// otherwise the earlier of the two in the priority order of their latest negotiation round
 /// (`a_first_by_round`), or, if they never negotiated, the smaller id.
 pub fn right_of_way(
-    a_moving: bool,
-    b_moving: bool,
+    a_activity: Activity,
+    b_activity: Activity,
     a_first_by_round: Option<bool>,
     a: &str,
     b: &str,
 ) -> bool {
-    if a_moving != b_moving {
-        return a_moving;
+    if a_activity != b_activity {
+        return a_activity > b_activity;
     }
     a_first_by_round.unwrap_or(a < b)
 }
@@ -283,12 +318,64 @@ mod tests {
         assert!(!in_motion([p(0.0)].iter()));
         // A turn in place is motion.
         assert!(in_motion([p(0.0), Pose::new(0.0, 0.0, 90.0)].iter()));
-        // Movers go first; then the round's order; then the smaller id.
-        assert!(right_of_way(true, false, Some(false), "car_2", "car_1"));
-        assert!(!right_of_way(false, true, Some(true), "car_1", "car_2"));
-        assert!(right_of_way(true, true, Some(true), "car_2", "car_1"));
-        assert!(right_of_way(false, false, None, "car_1", "car_2"));
-        assert!(!right_of_way(false, false, None, "car_2", "car_1"));
+        // Standing in a bay is parked; standing elsewhere, or moving into the bay, is not.
+        let map = Map::from_toml_str(
+            "name = \"m\"\nwidth = 1000\nheight = 500\nunits_per_meter = 100\n\
+             [[place]]\nname = \"1\"\nkind = \"parking\"\npose = [500, 100, -90]\n\
+             [[place]]\nname = \"X\"\nkind = \"exit\"\npose = [900, 400, 0]\n",
+            "m.toml",
+        )
+        .expect("map");
+        let bay = Pose::new(500.0, 100.0, -90.0);
+        assert_eq!(
+            activity([bay, bay, bay, bay].iter(), &map),
+            Activity::Parked
+        );
+        assert_eq!(
+            activity([p(10.0), p(10.0), p(10.0), p(10.0)].iter(), &map),
+            Activity::Standing
+        );
+        assert_eq!(activity([p(10.0), bay].iter(), &map), Activity::Moving);
+        let exit = Pose::new(900.0, 400.0, 0.0);
+        assert_eq!(
+            activity([exit, exit, exit, exit].iter(), &map),
+            Activity::Standing
+        );
+        // Movers go first, then those standing in the aisle, then the parked; then the
+        // round's order; then the smaller id.
+        use Activity::*;
+        assert!(right_of_way(
+            Moving,
+            Standing,
+            Some(false),
+            "car_2",
+            "car_1"
+        ));
+        assert!(!right_of_way(
+            Standing,
+            Moving,
+            Some(true),
+            "car_1",
+            "car_2"
+        ));
+        assert!(right_of_way(Moving, Moving, Some(true), "car_2", "car_1"));
+        assert!(right_of_way(Standing, Standing, None, "car_1", "car_2"));
+        assert!(!right_of_way(Standing, Standing, None, "car_2", "car_1"));
+        assert!(right_of_way(
+            Standing,
+            Parked,
+            Some(false),
+            "car_2",
+            "car_1"
+        ));
+        assert!(!right_of_way(
+            Parked,
+            Standing,
+            Some(true),
+            "car_1",
+            "car_2"
+        ));
+        assert!(right_of_way(Moving, Parked, None, "car_2", "car_1"));
     }
 
     /// A step from `p` of up to `max_step`, with any turn.

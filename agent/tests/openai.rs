@@ -396,7 +396,11 @@ fn a_429_asking_for_longer_than_the_deadline_gives_up_at_once() {
     let m = Mocked::start();
     m.answer(ResponseTemplate::new(429).insert_header("retry-after", "60"));
     let fx = Fixture::new();
-    let b = backend(&m.config(), None);
+    let cfg = OpenAiConfig {
+        images: false,
+        ..m.config()
+    };
+    let b = backend(&cfg, None);
     let started = Instant::now();
     let e = b.program(&fx.program()).expect_err("no answer");
     assert!(
@@ -415,9 +419,12 @@ fn a_slow_answer_ends_at_the_deadline() {
     let m = Mocked::start();
     m.answer(completion("select_path(0, \"car_1\")").set_delay(Duration::from_secs(10)));
     let fx = Fixture::new();
+    // Text only: the deadline is the HTTP budget, and drawing the picture (slow in a debug
+    // build on a loaded machine) comes before it.
     let cfg = OpenAiConfig {
         timeout_s: 0.5,
         max_retries: 3,
+        images: false,
         ..m.config()
     };
     let b = backend(&cfg, None);

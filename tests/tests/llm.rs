@@ -51,6 +51,17 @@ fn task_of(req: &Request) -> (String, String) {
     }
 }
 
+/// The tasks of every request the server got, in order.
+async fn tasks_asked(server: &MockServer) -> Vec<String> {
+    server
+        .received_requests()
+        .await
+        .expect("recorded")
+        .iter()
+        .map(|r| task_of(r).0)
+        .collect()
+}
+
 /// The parking lot fleet with the given agents and every language step on the mock.
 fn llm_fleet(endpoint: &str, agents: &str, images: bool) -> Fleet {
     let path = fleet_configs().join("parking_lot_2car.toml");
@@ -106,27 +117,43 @@ fn settings() -> RoundSettings {
     }
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_canned_program_is_verified_and_applied() {
+/// A mock server answering every request with `respond`.
+async fn mock(respond: impl wiremock::Respond + 'static) -> MockServer {
     let server = MockServer::start().await;
     Mock::given(method("POST"))
-        .respond_with(|req: &Request| match task_of(req).0.as_str() {
-            "goal inference" => completion("car_2: 1 (0.9)"),
-            "instruction" => completion("Go first; car_2 waits for you."),
-            _ => completion(
-                "```python\nselect_path(0, \"car_1\")\nwait(1, 2, \"car_1\")\n\
-                 modify_translation(2, 0, -5000, \"car_1\")\nwait(1, 3, \"car_2\")\n```",
-            ),
-        })
+        .respond_with(respond)
         .mount(&server)
         .await;
-    let fleet = llm_fleet(&server.uri(), HEAD_ON, true);
+    server
+}
+
+/// car_1's CaPE round at the head-on start, every step on `server`; the world comes back
+/// for checks.
+async fn head_on_round(server: &MockServer, images: bool) -> (cape_agent::cape::RoundPlan, World) {
+    let fleet = llm_fleet(&server.uri(), HEAD_ON, images);
     let world = World::new(&fleet.map, fleet.vehicle);
     let langs = Languages::from_config(&fleet.language).expect("languages");
     let snap = head_on_snapshot(&fleet);
-    let plan = tokio::task::spawn_blocking(move || plan_round(&world, &snap, &langs, settings()))
-        .await
-        .expect("the round");
+    tokio::task::spawn_blocking(move || {
+        let plan = plan_round(&world, &snap, &langs, settings());
+        (plan, world)
+    })
+    .await
+    .expect("the round")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_canned_program_is_verified_and_applied() {
+    let server = mock(|req: &Request| match task_of(req).0.as_str() {
+        "goal inference" => completion("car_2: 1 (0.9)"),
+        "instruction" => completion("Go first; car_2 waits for you."),
+        _ => completion(
+            "```python\nselect_path(0, \"car_1\")\nwait(1, 2, \"car_1\")\n\
+             modify_translation(2, 0, -5000, \"car_1\")\nwait(1, 3, \"car_2\")\n```",
+        ),
+    })
+    .await;
+    let (plan, _) = head_on_round(&server, true).await;
 
     let program = plan.backends.program.as_ref().expect("a program record");
     assert_eq!(program.backend, "openai");
@@ -173,30 +200,16 @@ async fn a_canned_program_is_verified_and_applied() {
     assert_eq!(plan.report.timeline[2], plan.report.timeline[3]);
     assert!(plan.report.obstacle_violations.is_empty());
     // Goal, instruction and program went to the model (the round has no utterance step).
-    let tasks: Vec<String> = server
-        .received_requests()
-        .await
-        .expect("recorded")
-        .iter()
-        .map(|r| task_of(r).0)
-        .collect();
-    assert_eq!(tasks, ["goal inference", "instruction", "DSL program"]);
+    assert_eq!(
+        tasks_asked(&server).await,
+        ["goal inference", "instruction", "DSL program"]
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_failing_model_falls_back_to_offline_and_says_so() {
-    let server = MockServer::start().await;
-    Mock::given(method("POST"))
-        .respond_with(ResponseTemplate::new(500).set_body_string("out of memory"))
-        .mount(&server)
-        .await;
-    let fleet = llm_fleet(&server.uri(), HEAD_ON, false);
-    let world = World::new(&fleet.map, fleet.vehicle);
-    let langs = Languages::from_config(&fleet.language).expect("languages");
-    let snap = head_on_snapshot(&fleet);
-    let plan = tokio::task::spawn_blocking(move || plan_round(&world, &snap, &langs, settings()))
-        .await
-        .expect("the round");
+    let server = mock(ResponseTemplate::new(500).set_body_string("out of memory")).await;
+    let (plan, _) = head_on_round(&server, false).await;
     for (step, record) in [
         ("goal", &plan.backends.goal),
         ("instruction", &plan.backends.instruction),
@@ -226,21 +239,8 @@ async fn garbage_from_the_model_still_ends_in_a_verified_path() {
              import os; os.system('rm -rf /')\nwait(-5, 99999999999, car_1)\n"
         ));
     }
-    let server = MockServer::start().await;
-    Mock::given(method("POST"))
-        .respond_with(completion(&garbage))
-        .mount(&server)
-        .await;
-    let fleet = llm_fleet(&server.uri(), HEAD_ON, true);
-    let world = World::new(&fleet.map, fleet.vehicle);
-    let langs = Languages::from_config(&fleet.language).expect("languages");
-    let snap = head_on_snapshot(&fleet);
-    let (plan, world) = tokio::task::spawn_blocking(move || {
-        let plan = plan_round(&world, &snap, &langs, settings());
-        (plan, world)
-    })
-    .await
-    .expect("the round");
+    let server = mock(completion(&garbage)).await;
+    let (plan, world) = head_on_round(&server, true).await;
     let goal = plan.backends.goal.as_ref().expect("goal record");
     assert!(
         goal.fallback.is_some(),
@@ -289,11 +289,7 @@ fn scripted(req: &Request) -> ResponseTemplate {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_whole_episode_with_the_mocked_llm() {
-    let server = MockServer::start().await;
-    Mock::given(method("POST"))
-        .respond_with(scripted)
-        .mount(&server)
-        .await;
+    let server = mock(scripted).await;
     // Back to back in the north aisle, 600 apart (within the trigger radius): car_1 drives
     // west to spot 1, car_2 east to spot 4. The scripted model is no planner: its programs
     // take the shortest candidate, which is right here; the test is of the pipeline.
@@ -355,13 +351,8 @@ async fn a_whole_episode_with_the_mocked_llm() {
         assert!(r.negotiations >= 1);
         assert!(r.tokens >= 1050, "{id} counted its tokens: {}", r.tokens);
     }
-    let tasks: std::collections::BTreeSet<String> = server
-        .received_requests()
-        .await
-        .expect("recorded")
-        .iter()
-        .map(|r| task_of(r).0)
-        .collect();
+    let tasks: std::collections::BTreeSet<String> =
+        tasks_asked(&server).await.into_iter().collect();
     for t in [
         "negotiation utterance",
         "goal inference",

@@ -56,6 +56,15 @@ impl OpenAiBackend {
         OpenAiBackend { chat, images }
     }
 
+    /// The step's pictures, or none for a text-only model.
+    fn pictures(&self, draw: impl FnOnce() -> Vec<Vec<u8>>) -> Vec<Vec<u8>> {
+        if self.images {
+            draw()
+        } else {
+            vec![]
+        }
+    }
+
     fn ask(
         &self,
         step: Step,
@@ -95,11 +104,7 @@ impl LanguageBackend for OpenAiBackend {
     }
 
     fn utterance(&self, ctx: &UtteranceContext<'_>) -> Result<String, BackendError> {
-        let pictures = if self.images {
-            images::utterance(ctx)
-        } else {
-            vec![]
-        };
+        let pictures = self.pictures(|| images::utterance(ctx));
         let text = self.ask(
             Step::Utterance,
             prompts::utterance(ctx, !pictures.is_empty()),
@@ -130,11 +135,7 @@ impl LanguageBackend for OpenAiBackend {
         if targets.is_empty() {
             return Ok(vec![]);
         }
-        let pictures = if self.images {
-            images::goals(ctx, &targets)
-        } else {
-            vec![]
-        };
+        let pictures = self.pictures(|| images::goals(ctx, &targets));
         let text = self.ask(
             Step::Goal,
             prompts::goals(ctx, &targets, !pictures.is_empty()),
@@ -170,11 +171,7 @@ impl LanguageBackend for OpenAiBackend {
     }
 
     fn instruction(&self, ctx: &InstructionContext<'_>) -> Result<String, BackendError> {
-        let pictures = if self.images {
-            images::instruction(ctx)
-        } else {
-            vec![]
-        };
+        let pictures = self.pictures(|| images::instruction(ctx));
         let text = self.ask(
             Step::Instruction,
             prompts::instruction(ctx, !pictures.is_empty()),
@@ -190,11 +187,7 @@ impl LanguageBackend for OpenAiBackend {
                 reason: "no candidate paths to choose from".into(),
             });
         }
-        let pictures = if self.images {
-            images::program(ctx)
-        } else {
-            vec![]
-        };
+        let pictures = self.pictures(|| images::program(ctx));
         let text = self.ask(
             Step::Program,
             prompts::program(ctx, !pictures.is_empty()),
