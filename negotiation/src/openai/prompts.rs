@@ -131,7 +131,7 @@ pub fn goals(ctx: &GoalContext<'_>, peers: &[&str], with_image: bool) -> Prompt 
          that has not moved and said nothing about a destination may be staying where it is: \
          answer `stay` for it.\n\
          Answer with one line per vehicle, `id: place (confidence)`, the place being one of \
-         the names listed and the confidence between 0 and 1, for example\n{} : {} (0.6)\n\
+         the names listed and the confidence between 0 and 1, for example\n{}: {} (0.6)\n\
          Nothing else.",
         peers.first().copied().unwrap_or("car_2"),
         s.map()
