@@ -215,20 +215,14 @@ fn scripted_llm(req: &wiremock::Request) -> wiremock::ResponseTemplate {
         .as_str()
         .or_else(|| content[0]["text"].as_str())
         .unwrap_or_default();
-    let task = text.lines().next().unwrap_or_default();
-    let me = task
-        .rsplit(" for ")
-        .next()
-        .unwrap_or_default()
-        .trim_end_matches('.');
-    let answer = if task.contains("utterance") {
-        "Driving straight ahead in my lane; no need to wait.".to_string()
-    } else if task.contains("goal inference") {
-        "car_1: P1 (0.9)\ncar_2: P2 (0.9)".to_string()
-    } else if task.contains("instruction") {
-        "Go; the other vehicle keeps its lane.".to_string()
-    } else {
-        format!("select_path(0, \"{me}\")")
+    let (task, me) = cape_negotiation::openai::prompts::task_line(text).unwrap_or_default();
+    let answer = match task {
+        "negotiation utterance" => {
+            "Driving straight ahead in my lane; no need to wait.".to_string()
+        }
+        "goal inference" => "car_1: P1 (0.9)\ncar_2: P2 (0.9)".to_string(),
+        "instruction" => "Go; the other vehicle keeps its lane.".to_string(),
+        _ => format!("select_path(0, \"{me}\")"),
     };
     wiremock::ResponseTemplate::new(200).set_body_json(serde_json::json!({
         "choices": [{"index": 0, "message": {"role": "assistant", "content": answer}}],

@@ -11,6 +11,7 @@
 use cape_agent::cape::{plan_round, RoundSettings, Snapshot};
 use cape_agent::{Languages, Method};
 use cape_negotiation::backend::{Goal, PeerTrack, Spoken};
+use cape_negotiation::openai::prompts::task_line;
 use cape_planner::collision::World;
 use cape_planner::dsl::LineStatus;
 use cape_planner::fleet::Fleet;
@@ -43,12 +44,8 @@ fn user_text(req: &Request) -> String {
 /// The `Task: … for <id>.` line every prompt starts with: (task, id).
 fn task_of(req: &Request) -> (String, String) {
     let text = user_text(req);
-    let line = text.lines().next().unwrap_or_default();
-    let rest = line.strip_prefix("Task: ").unwrap_or_default();
-    match rest.rsplit_once(" for ") {
-        Some((task, id)) => (task.to_string(), id.trim_end_matches('.').to_string()),
-        None => (String::new(), String::new()),
-    }
+    let (task, id) = task_line(&text).unwrap_or_default();
+    (task.to_string(), id.to_string())
 }
 
 /// The tasks of every request the server got, in order.

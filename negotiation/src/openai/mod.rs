@@ -56,21 +56,16 @@ impl OpenAiBackend {
         OpenAiBackend { chat, images }
     }
 
-    /// The step's pictures, or none for a text-only model.
-    fn pictures(&self, draw: impl FnOnce() -> Vec<Vec<u8>>) -> Vec<Vec<u8>> {
-        if self.images {
-            draw()
-        } else {
-            vec![]
-        }
-    }
-
+    /// Asks the model for `step`: the pictures `draw` makes (none for a text-only model)
+    /// beside the text `prompt` writes (told whether there are pictures to refer to).
     fn ask(
         &self,
         step: Step,
-        prompt: Prompt,
-        pictures: Vec<Vec<u8>>,
+        draw: impl FnOnce() -> Vec<Vec<u8>>,
+        prompt: impl FnOnce(bool) -> Prompt,
     ) -> Result<String, BackendError> {
+        let pictures = if self.images { draw() } else { vec![] };
+        let prompt = prompt(!pictures.is_empty());
         let user = if pictures.is_empty() {
             Content::Text(prompt.user)
         } else {
@@ -104,11 +99,10 @@ impl LanguageBackend for OpenAiBackend {
     }
 
     fn utterance(&self, ctx: &UtteranceContext<'_>) -> Result<String, BackendError> {
-        let pictures = self.pictures(|| images::utterance(ctx));
         let text = self.ask(
             Step::Utterance,
-            prompts::utterance(ctx, !pictures.is_empty()),
-            pictures,
+            || images::utterance(ctx),
+            |with_image| prompts::utterance(ctx, with_image),
         )?;
         answer::sentence(Step::Utterance, &text)
     }
@@ -135,11 +129,10 @@ impl LanguageBackend for OpenAiBackend {
         if targets.is_empty() {
             return Ok(vec![]);
         }
-        let pictures = self.pictures(|| images::goals(ctx, &targets));
         let text = self.ask(
             Step::Goal,
-            prompts::goals(ctx, &targets, !pictures.is_empty()),
-            pictures,
+            || images::goals(ctx, &targets),
+            |with_image| prompts::goals(ctx, &targets, with_image),
         )?;
         let mut names: Vec<&str> = s.map().places.iter().map(|p| p.name.as_str()).collect();
         names.push(STAY);
@@ -171,11 +164,10 @@ impl LanguageBackend for OpenAiBackend {
     }
 
     fn instruction(&self, ctx: &InstructionContext<'_>) -> Result<String, BackendError> {
-        let pictures = self.pictures(|| images::instruction(ctx));
         let text = self.ask(
             Step::Instruction,
-            prompts::instruction(ctx, !pictures.is_empty()),
-            pictures,
+            || images::instruction(ctx),
+            |with_image| prompts::instruction(ctx, with_image),
         )?;
         answer::sentence(Step::Instruction, &text)
     }
@@ -187,11 +179,10 @@ impl LanguageBackend for OpenAiBackend {
                 reason: "no candidate paths to choose from".into(),
             });
         }
-        let pictures = self.pictures(|| images::program(ctx));
         let text = self.ask(
             Step::Program,
-            prompts::program(ctx, !pictures.is_empty()),
-            pictures,
+            || images::program(ctx),
+            |with_image| prompts::program(ctx, with_image),
         )?;
         answer::program(&text)
     }

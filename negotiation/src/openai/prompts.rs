@@ -288,6 +288,14 @@ pub fn program(ctx: &ProgramContext<'_>, with_image: bool) -> Prompt {
     }
 }
 
+/// The `(task, vehicle)` of a user text's first line, `Task: <task> for <vehicle>.`, as
+/// every prompt here writes it: for log readers and stand-in servers that tell requests apart.
+pub fn task_line(user_text: &str) -> Option<(&str, &str)> {
+    let rest = user_text.lines().next()?.strip_prefix("Task: ")?;
+    let (task, id) = rest.rsplit_once(" for ")?;
+    Some((task, id.strip_suffix('.').unwrap_or(id)))
+}
+
 fn map_kind(s: &Situation<'_>) -> String {
     let name = s.map().name.replace('_', " ");
     if name.is_empty() {
@@ -434,6 +442,15 @@ mod tests {
         assert_eq!(q.matches('"').count(), 2);
         assert!(!q.contains('\n'));
         assert!(quoted(&"x".repeat(10_000)).len() <= MAX_QUOTED + 2);
+    }
+
+    #[test]
+    fn the_task_line_names_the_step_and_the_vehicle() {
+        assert_eq!(
+            task_line("Task: DSL program for car_1.\nWrite a program."),
+            Some(("DSL program", "car_1"))
+        );
+        assert_eq!(task_line("Write a program."), None);
     }
 
     #[test]
