@@ -11,7 +11,7 @@
 //! Language steps and CaPE rounds run on blocking threads and come back as events, so the loop
 //! keeps answering the network while a slow backend thinks.
 
-use crate::body::{Body, BodyError, KinematicBody, SimBody, StepClock, StepStart};
+use crate::body::{Body, BodyError, KinematicBody, RobotBody, SimBody, StepClock, StepStart};
 use crate::cape::{self, Languages, Method, RoundPlan, RoundSettings, Snapshot};
 use crate::guard::{self, Age};
 use crate::net::{DropCounts, Inbound, Link, NetError, INBOUND_CAPACITY};
@@ -41,6 +41,27 @@ pub enum BodyKind {
     /// The agent integrates its own motion at `step_hz`.
     #[default]
     Kinematic,
+    /// A real robot: pose in and waypoints out on Zenoh keys ([`RobotKeys`]).
+    Robot,
+}
+
+/// Where a robot body's pose comes from and its commands go.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RobotKeys {
+    /// The key the robot's adapter puts its pose on ([`cape_protocol::RobotPose`]).
+    pub pose: String,
+    /// The key each step's [`cape_protocol::Command`] goes to.
+    pub cmd: String,
+}
+
+impl RobotKeys {
+    /// The defaults under the agent's own prefix: `cape/<fleet>/agent/<id>/robot/{pose,cmd}`.
+    pub fn defaults(fleet: &FleetId, id: &AgentId) -> RobotKeys {
+        RobotKeys {
+            pose: cape_protocol::keys::robot_pose(fleet, id),
+            cmd: cape_protocol::keys::robot_cmd(fleet, id),
+        }
+    }
 }
 
 impl std::str::FromStr for BodyKind {
@@ -49,7 +70,10 @@ impl std::str::FromStr for BodyKind {
         match s {
             "sim" => Ok(BodyKind::Sim),
             "kinematic" => Ok(BodyKind::Kinematic),
-            other => Err(format!("unknown body {other:?}: expected sim or kinematic")),
+            "robot" => Ok(BodyKind::Robot),
+            other => Err(format!(
+                "unknown body {other:?}: expected sim, kinematic or robot"
+            )),
         }
     }
 }
@@ -73,6 +97,8 @@ pub struct AgentOptions {
     /// process, instead of the body's own timer. The vehicles then decide in lockstep, as
     /// with the simulator.
     pub clock: Option<StepClock>,
+    /// For a robot body: its keys; `None` for [`RobotKeys::defaults`].
+    pub robot_keys: Option<RobotKeys>,
 }
 
 /// How an agent's run ended.
@@ -328,12 +354,38 @@ pub async fn run_agent(
     // is alive, and a tick sent before this agent listens would wait out a re-announce.
     let sim_wiring = match opts.body {
         BodyKind::Sim => Some(link.sim_wiring().await),
-        BodyKind::Kinematic => None,
+        BodyKind::Kinematic | BodyKind::Robot => None,
+    };
+    let robot_wiring = match opts.body {
+        BodyKind::Robot => {
+            let keys = opts
+                .robot_keys
+                .clone()
+                .unwrap_or_else(|| RobotKeys::defaults(link.fleet(), &opts.id));
+            tracing::info!(id = %opts.id, pose = %keys.pose, cmd = %keys.cmd, "robot body");
+            Some(link.robot_wiring(&keys.pose, &keys.cmd).await)
+        }
+        _ => None,
     };
     let result = match link.declare_alive().await {
         Err(e) => Err(AgentError::Net(e)),
-        Ok(()) => match sim_wiring {
-            None => {
+        Ok(()) => match (sim_wiring, robot_wiring) {
+            (Some(Err(e)), _) | (_, Some(Err(e))) => Err(AgentError::Net(e)),
+            (Some(Ok((inputs, publisher))), _) => {
+                let body = SimBody::new(opts.id.clone(), inputs, publisher);
+                agent.drive(body, &link, rx, jobs_rx, shutdown).await
+            }
+            (None, Some(Ok((fixes, publisher)))) => {
+                let body = RobotBody::new(
+                    opts.id.clone(),
+                    fixes,
+                    publisher,
+                    fleet.world.step_hz,
+                    Duration::from_millis(fleet.world.max_pose_age_ms),
+                );
+                agent.drive(body, &link, rx, jobs_rx, shutdown).await
+            }
+            (None, None) => {
                 let body = match &opts.clock {
                     Some(clock) => KinematicBody::on_clock(spec.start_pose, &fleet.vehicle, clock),
                     None => {
@@ -342,11 +394,6 @@ pub async fn run_agent(
                 };
                 agent.drive(body, &link, rx, jobs_rx, shutdown).await
             }
-            Some(Ok((inputs, publisher))) => {
-                let body = SimBody::new(opts.id.clone(), inputs, publisher);
-                agent.drive(body, &link, rx, jobs_rx, shutdown).await
-            }
-            Some(Err(e)) => Err(AgentError::Net(e)),
         },
     };
     let actions = agent.negotiator.abort(agent.now());
@@ -954,7 +1001,7 @@ impl Vehicle {
             s.pose.theta,
         )
         .at_step(s.step)
-        .stamped(self.started.elapsed().as_millis() as u64);
+        .stamped(unix_ms());
         if let Err(e) = link.publish_pose(&msg).await {
             tracing::warn!(error = %e, "publishing the pose");
         }
@@ -1133,6 +1180,7 @@ impl Vehicle {
         // has held this vehicle for max_hold_steps, it is taken where it was last seen, so
         // a vehicle never waits forever for a peer that is gone (§7.9).
         let trust_lost = self.lost_holds >= self.fleet.world.max_hold_steps;
+        let max_pose_age_ms = self.fleet.world.max_pose_age_ms;
         let map = &self.fleet.map;
         let my_activity = guard::activity(self.history.iter(), map);
         let me = self.id.as_str();
@@ -1148,10 +1196,13 @@ impl Vehicle {
                 } else {
                     match (lockstep, p.step) {
                         (true, Some(ps)) => Age::Steps(my_step.saturating_sub(ps) + 1),
-                        _ => Age::Millis {
-                            elapsed: now.saturating_sub(p.received_ms),
+                        // Live: since it arrived, plus how late it came (its stamps
+                        // against the quickest seen; the clocks' offset cancels).
+                        _ => Age::live(
+                            now.saturating_sub(p.received_ms) + p.lateness_ms,
                             step_ms,
-                        },
+                            max_pose_age_ms,
+                        ),
                     }
                 };
                 // A lost peer is not going anywhere of its own accord: it is where it was.
@@ -1263,6 +1314,14 @@ async fn sleep_until(start: Instant, at: Option<Millis>) {
         }
         None => std::future::pending().await,
     }
+}
+
+/// This machine's wall clock, Unix milliseconds: the stamp of the poses it announces (a
+/// receiver never compares it with its own clock, only with the sender's earlier stamps).
+pub(crate) fn unix_ms() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as u64)
 }
 
 /// FNV-1a of a string: a stable per-agent seed component.

@@ -6,6 +6,9 @@
 //!   steps them together (lockstep without a simulator: tests and in-process demos).
 //! - [`SimBody`]: the simulator's `sim/<id>` keys (lockstep or real time, the simulator's
 //!   clock).
+//! - [`RobotBody`]: a real robot, through a small adapter on its stack: the pose comes in on
+//!   one Zenoh key ([`cape_protocol::RobotPose`]), each step's verified waypoint goes out on
+//!   another ([`cape_protocol::Command`]), at `step_hz`.
 
 use cape_planner::geom::{Pose, VehicleParams};
 use cape_protocol::Motion;
@@ -339,6 +342,116 @@ impl KinematicBody {
                 )
             });
         }
+    }
+}
+
+/// A robot's latest reported pose and when it arrived.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotFix {
+    /// What the adapter reported.
+    pub pose: cape_protocol::RobotPose,
+    /// When it arrived, on this machine's clock.
+    pub received: std::time::Instant,
+}
+
+/// A real robot: each step (at `step_hz`, on the agent's clock) starts from the latest pose
+/// the robot's adapter reported, and the step's motion goes to the adapter as a
+/// [`cape_protocol::Command`]: a waypoint at most `max_step` away, already verified and
+/// checked by the runtime guard, or a hold.
+///
+/// The agent never plans from a pose it cannot trust: while the robot has reported nothing,
+/// or nothing for longer than `max_pose_age`, no step starts, and the robot is told to hold
+/// once per tick with the reason (a robot stack should also stop by itself when commands
+/// stop coming).
+pub struct RobotBody {
+    fixes: watch::Receiver<Option<RobotFix>>,
+    publisher: zenoh::pubsub::Publisher<'static>,
+    id: cape_protocol::AgentId,
+    seq: cape_protocol::SeqCounter,
+    interval: tokio::time::Interval,
+    step: u64,
+    max_pose_age: Duration,
+    /// Whether the robot's pose was usable at the last tick (to log changes once).
+    fresh: bool,
+}
+
+impl RobotBody {
+    /// A body fed by `fixes`, commanding through `publisher`, stepping `step_hz` times a
+    /// second, trusting a robot pose for `max_pose_age`.
+    pub fn new(
+        id: cape_protocol::AgentId,
+        fixes: watch::Receiver<Option<RobotFix>>,
+        publisher: zenoh::pubsub::Publisher<'static>,
+        step_hz: f64,
+        max_pose_age: Duration,
+    ) -> Self {
+        let period = Duration::from_secs_f64(1.0 / step_hz.clamp(0.1, 1000.0));
+        let mut interval = tokio::time::interval(period);
+        interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        RobotBody {
+            fixes,
+            publisher,
+            id,
+            seq: cape_protocol::SeqCounter::starting_at(0),
+            interval,
+            step: 0,
+            max_pose_age,
+            fresh: true,
+        }
+    }
+
+    async fn send(&mut self, step: u64, motion: &Motion) -> Result<(), BodyError> {
+        let cmd = cape_protocol::Command {
+            v: cape_protocol::PROTOCOL_VERSION,
+            id: self.id.clone(),
+            seq: self.seq.next_seq(),
+            step,
+            motion: motion.clone(),
+        };
+        self.publisher
+            .put(cape_protocol::encode(&cmd))
+            .await
+            .map_err(|e| BodyError::Send(e.to_string()))
+    }
+}
+
+impl Body for RobotBody {
+    async fn next_step(&mut self) -> Result<StepStart, BodyError> {
+        loop {
+            self.interval.tick().await;
+            let fix = *self.fixes.borrow();
+            let why = match fix {
+                Some(f) if f.received.elapsed() <= self.max_pose_age => {
+                    if !self.fresh {
+                        tracing::info!(id = %self.id, "robot pose fresh again: stepping");
+                    }
+                    self.fresh = true;
+                    self.step += 1;
+                    let p = f.pose;
+                    return Ok(StepStart {
+                        step: self.step,
+                        pose: Pose::new(p.x, p.y, p.theta),
+                        status: None,
+                    });
+                }
+                Some(f) => format!(
+                    "no robot pose for {:.1} s (max age {:.1} s)",
+                    f.received.elapsed().as_secs_f64(),
+                    self.max_pose_age.as_secs_f64()
+                ),
+                None => "no robot pose yet".to_string(),
+            };
+            if self.fresh {
+                tracing::warn!(id = %self.id, reason = %why, "robot body: holding");
+            }
+            self.fresh = false;
+            let hold = Motion::Hold { reason: Some(why) };
+            self.send(self.step, &hold).await?;
+        }
+    }
+
+    async fn command(&mut self, step: u64, motion: &Motion) -> Result<(), BodyError> {
+        self.send(step, motion).await
     }
 }
 

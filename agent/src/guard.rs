@@ -25,8 +25,9 @@ use cape_planner::collision::{footprint_gap, step_separation, SEPARATION_TOLERAN
 use cape_planner::geom::{Footprint, Pose, VehicleParams};
 use cape_planner::map::{Map, PlaceKind};
 
-/// At most this many steps' worth of unseen motion grow a stale peer, so a peer that went
-/// silent long ago does not swell to fill the map (its neighbours still keep clear of it).
+/// At most this many steps' worth of unseen motion grow a peer whose pose is late but still
+/// trusted ([`Age::Steps`], [`Age::Millis`]); an untrusted one ([`Age::Untrusted`]) grows by
+/// all of it.
 pub const MAX_STALE_STEPS: f64 = 3.0;
 
 /// How old a peer's pose is, in steps.
@@ -41,6 +42,31 @@ pub enum Age {
         /// Milliseconds per step.
         step_ms: u64,
     },
+    /// Live: the pose is older than the fleet's `max_pose_age_ms`, so it is not trusted as
+    /// where the peer is: the peer is grown by every step it could have made since and by
+    /// the one it may be making now, without the cap of [`MAX_STALE_STEPS`].
+    Untrusted {
+        /// Milliseconds since the pose was taken (arrival, plus how late it came).
+        elapsed: u64,
+        /// Milliseconds per step.
+        step_ms: u64,
+    },
+}
+
+impl Age {
+    /// The age of a live pose `elapsed` ms old: [`Age::Untrusted`] beyond `max_age_ms`.
+    pub fn live(elapsed: u64, step_ms: u64, max_age_ms: u64) -> Age {
+        if elapsed > max_age_ms {
+            Age::Untrusted { elapsed, step_ms }
+        } else {
+            Age::Millis { elapsed, step_ms }
+        }
+    }
+
+    /// True for [`Age::Untrusted`].
+    pub fn is_untrusted(&self) -> bool {
+        matches!(self, Age::Untrusted { .. })
+    }
 }
 
 /// How the guard takes one peer this step.
@@ -63,6 +89,8 @@ pub struct Blocked {
     pub separation: f64,
     /// How the peer was taken.
     pub rule: PeerRule,
+    /// How old its pose was.
+    pub age: Age,
 }
 
 impl std::fmt::Display for Blocked {
@@ -75,7 +103,15 @@ impl std::fmt::Display for Blocked {
             f,
             "runtime guard: the step would leave {:.0} to {}{how} (separation {:.0})",
             self.gap, self.peer, self.separation
-        )
+        )?;
+        if let Age::Untrusted { elapsed, .. } = self.age {
+            write!(
+                f,
+                "; its pose is {:.1} s old, not trusted as where it is",
+                elapsed as f64 / 1000.0
+            )?;
+        }
+        Ok(())
     }
 }
 
@@ -139,6 +175,7 @@ pub fn check_step(
                 gap,
                 separation: vehicle.separation,
                 rule,
+                age,
             });
         }
     }
@@ -216,14 +253,14 @@ pub fn right_of_way(
 fn stale_growth(vehicle: &VehicleParams, age: Age) -> f64 {
     let steps = match age {
         // A pose from the step before mine is fresh: it is the latest there can be.
-        Age::Steps(n) => n.saturating_sub(1) as f64,
+        Age::Steps(n) => (n.saturating_sub(1) as f64).min(MAX_STALE_STEPS),
         // On its own clock a peer may be anywhere in its current step as well.
         Age::Millis { elapsed, step_ms } => {
-            let step_ms = step_ms.max(1);
-            elapsed as f64 / step_ms as f64
+            (elapsed as f64 / step_ms.max(1) as f64).min(MAX_STALE_STEPS)
         }
+        Age::Untrusted { elapsed, step_ms } => elapsed as f64 / step_ms.max(1) as f64 + 1.0,
     };
-    steps.min(MAX_STALE_STEPS) * vehicle.max_step
+    steps * vehicle.max_step
 }
 
 #[cfg(test)]
@@ -307,6 +344,38 @@ mod tests {
             PeerRule::Stays
         ))
         .is_err());
+    }
+
+    #[test]
+    fn an_untrusted_pose_grows_by_all_it_could_have_moved() {
+        let v = VehicleParams::default();
+        // Gap 1,550 between the footprints.
+        let peers = table(&[("car_2", [2100.0, 500.0, 0.0])]);
+        let from = Pose::new(100.0, 500.0, 0.0);
+        let to = Pose::new(200.0, 500.0, 0.0);
+        let step_ms = 200;
+        // 0.9 s old, within a max age of 1 s: trusted, grown by at most three steps (450).
+        let age = |elapsed| Age::live(elapsed, step_ms, 1_000);
+        assert_eq!(age(900), Age::Millis { elapsed: 900, step_ms });
+        assert!(check_step(&v, &from, &to, &peers, |_, _| (age(900), PeerRule::Stays)).is_ok());
+        // 2.4 s old, beyond it: the same three steps would still pass, but the peer may have
+        // made twelve (1,800): the step is refused.
+        assert!(age(2_400).is_untrusted());
+        assert!(check_step(&v, &from, &to, &peers, |_, _| (
+            Age::Millis {
+                elapsed: 2_400,
+                step_ms
+            },
+            PeerRule::Stays
+        ))
+        .is_ok());
+        let b = check_step(&v, &from, &to, &peers, |_, _| (age(2_400), PeerRule::Stays))
+            .unwrap_err();
+        assert_eq!(b.peer, "car_2");
+        assert!(b.to_string().contains("2.4 s old, not trusted"), "{b}");
+        // Backing away from it is still allowed (never frozen by a silent peer).
+        let back = Pose::new(0.0, 500.0, 0.0);
+        assert!(check_step(&v, &from, &back, &peers, |_, _| (age(2_400), PeerRule::Stays)).is_ok());
     }
 
     #[test]

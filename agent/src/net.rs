@@ -7,14 +7,14 @@
 //! message contains can stop the agent: decoding happens in Zenoh's callback and only
 //! well-formed values reach the agent's loop.
 
-use crate::body::SimInput;
+use crate::body::{RobotFix, SimInput};
 use cape_protocol::{
     decode, encode, keys, parse_key, AgentId, Decision, DecodeError, FleetId, Instruction, Key,
     KeyKind, SessionMsg, Tick, VehicleState,
 };
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, watch};
 use zenoh::sample::SampleKind;
 
 /// How many inbound events may wait for the agent's loop before new ones are dropped.
@@ -126,6 +126,73 @@ pub enum NetError {
     /// Zenoh refused to open a session or declare something; the message says what.
     #[error("zenoh: {0}")]
     Zenoh(String),
+    /// What this agent puts under its own keys does not come back through the network: an
+    /// access-control list denies it its own keys (or reading the fleet's).
+    #[error(
+        "access check: a put on {key} did not reach a second session of this agent within \
+         {waited_ms} ms; the router's access control must let this robot put (and declare \
+         liveliness) under cape/{fleet}/agent/{id}/** and cape/{fleet}/session/**, and \
+         subscribe to cape/{fleet}/**"
+    )]
+    AccessDenied {
+        /// The key probed.
+        key: String,
+        /// The fleet.
+        fleet: String,
+        /// This agent.
+        id: String,
+        /// How long it waited.
+        waited_ms: u128,
+    },
+}
+
+/// Checks, before an agent starts, that the network lets through what it must put: a
+/// second session opened with the same `config` (so with the same credentials, and under the
+/// same access-control subject) subscribes to this agent's probe key
+/// ([`keys::probe`]), and `session` puts on it until the second session hears it or `within`
+/// passes. Meant for client mode, where everything crosses a router that may enforce an
+/// access-control list; the router drops denied messages silently, so without this a robot
+/// with a wrong ACL would start, announce into the void, and never be seen.
+pub async fn check_access(
+    session: &zenoh::Session,
+    config: zenoh::Config,
+    fleet: &FleetId,
+    me: &AgentId,
+    within: std::time::Duration,
+) -> Result<(), NetError> {
+    let key = keys::probe(fleet, me);
+    let listener = zenoh::open(config).await.map_err(zerr)?;
+    let subscriber = listener.declare_subscriber(&key).await.map_err(zerr)?;
+    let publisher = session.declare_publisher(key.clone()).await.map_err(zerr)?;
+    let started = std::time::Instant::now();
+    let mut heard = false;
+    while !heard && started.elapsed() < within {
+        publisher.put(b"probe".to_vec()).await.map_err(zerr)?;
+        heard = matches!(
+            tokio::time::timeout(
+                std::time::Duration::from_millis(100),
+                subscriber.recv_async()
+            )
+            .await,
+            Ok(Ok(_))
+        );
+    }
+    drop(publisher);
+    drop(subscriber);
+    if let Err(e) = listener.close().await {
+        tracing::debug!(error = %e, "closing the access-check session");
+    }
+    if heard {
+        tracing::debug!(ms = started.elapsed().as_millis(), "access check passed");
+        Ok(())
+    } else {
+        Err(NetError::AccessDenied {
+            key,
+            fleet: fleet.to_string(),
+            id: me.to_string(),
+            waited_ms: started.elapsed().as_millis(),
+        })
+    }
 }
 
 fn zerr(e: impl std::fmt::Display) -> NetError {
@@ -372,6 +439,52 @@ impl Link {
         let cmd = self
             .session
             .declare_publisher(keys::sim_cmd(&self.fleet, &self.me))
+            .await
+            .map_err(zerr)?;
+        Ok((rx, cmd))
+    }
+
+    /// Subscribes to a real robot's pose on `pose_key` and declares the publisher of its
+    /// commands on `cmd_key`: the wiring of a [`crate::body::RobotBody`]. Only the latest
+    /// pose matters, so it is kept in a watch channel (nothing queues behind a slow loop).
+    pub async fn robot_wiring(
+        &mut self,
+        pose_key: &str,
+        cmd_key: &str,
+    ) -> Result<
+        (
+            watch::Receiver<Option<RobotFix>>,
+            zenoh::pubsub::Publisher<'static>,
+        ),
+        NetError,
+    > {
+        let (tx, rx) = watch::channel(None);
+        let d = self.drops.clone();
+        self._subscribers.push(
+            self.session
+                .declare_subscriber(pose_key.to_string())
+                .callback(move |sample| {
+                    if sample.kind() != SampleKind::Put {
+                        return;
+                    }
+                    let key = sample.key_expr().as_str();
+                    let bytes = sample.payload().to_bytes();
+                    match cape_protocol::decode_robot_pose(&bytes) {
+                        Ok(pose) => {
+                            tx.send_replace(Some(RobotFix {
+                                pose,
+                                received: std::time::Instant::now(),
+                            }));
+                        }
+                        Err(e) => d.count(key, &e),
+                    }
+                })
+                .await
+                .map_err(zerr)?,
+        );
+        let cmd = self
+            .session
+            .declare_publisher(cmd_key.to_string())
             .await
             .map_err(zerr)?;
         Ok((rx, cmd))

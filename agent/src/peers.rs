@@ -21,6 +21,12 @@ pub struct PeerState {
     pub stamp_ms: Option<u64>,
     /// When the latest pose arrived, on this agent's clock (ms).
     pub received_ms: u64,
+    /// How much later than the quickest pose of this peer the latest one arrived, ms: its
+    /// time in transit beyond the fastest seen (0 for a peer that sends no stamps). See
+    /// [`Transit`].
+    pub lateness_ms: u64,
+    /// The sender's stamps against this agent's clock.
+    pub transit: Transit,
     /// The highest `seq` accepted from it.
     pub seq: u64,
     /// Past poses, oldest first, ending with the latest.
@@ -28,6 +34,43 @@ pub struct PeerState {
     /// False once its liveliness token is gone. A lost peer's last pose is kept: it is an
     /// obstacle until it is heard from again.
     pub alive: bool,
+}
+
+/// How late a peer's poses arrive, from its stamps, whatever its clock says.
+///
+/// A stamp cannot be compared with this agent's clock directly: the two clocks differ by an
+/// unknown offset (a skewed robot clock, or one counting from its own start). The difference
+/// `arrival - stamp` is that offset plus the pose's time in transit, so its smallest value
+/// seen is the offset plus the quickest transit, and any pose's excess over that smallest
+/// value is how much later than the quickest it came: the offset cancels (the minimum filter
+/// clock-synchronisation protocols use). An excess beyond [`Transit::MAX_CREDIBLE_MS`] is a
+/// clock that jumped back, not a pose that long in transit: the baseline starts again.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Transit {
+    /// The smallest `arrival - stamp` seen, ms.
+    min_offset_ms: Option<i64>,
+}
+
+impl Transit {
+    /// A pose later than this beyond the quickest is taken as a clock jump.
+    pub const MAX_CREDIBLE_MS: u64 = 60_000;
+
+    /// Takes a pose stamped `stamp_ms` (sender's clock) that arrived at `arrival_ms` (this
+    /// agent's clock); returns how much later than the quickest pose it came, ms.
+    pub fn lateness(&mut self, stamp_ms: u64, arrival_ms: u64) -> u64 {
+        let offset = arrival_ms as i64 - stamp_ms.min(i64::MAX as u64) as i64;
+        let min = match self.min_offset_ms {
+            Some(m) if m <= offset => m,
+            _ => offset,
+        };
+        let late = offset.saturating_sub(min).unsigned_abs();
+        if late > Self::MAX_CREDIBLE_MS {
+            self.min_offset_ms = Some(offset);
+            return 0;
+        }
+        self.min_offset_ms = Some(min);
+        late
+    }
 }
 
 /// Why a pose was not taken into the table.
@@ -68,6 +111,14 @@ impl PeerTable {
         if self.departed.contains(&msg.id) {
             return Err(PoseRejection::Departed);
         }
+        let mut transit = self
+            .peers
+            .get(&msg.id)
+            .map(|p| p.transit)
+            .unwrap_or_default();
+        let lateness_ms = msg
+            .stamp_ms
+            .map_or(0, |stamp| transit.lateness(stamp, now_ms));
         let entry = self.peers.entry(msg.id.clone());
         let state = match entry {
             std::collections::btree_map::Entry::Vacant(v) => v.insert(PeerState {
@@ -76,6 +127,8 @@ impl PeerTable {
                 step: msg.step,
                 stamp_ms: msg.stamp_ms,
                 received_ms: now_ms,
+                lateness_ms,
+                transit,
                 seq: msg.seq,
                 history: VecDeque::from([pose]),
                 alive: true,
@@ -99,6 +152,8 @@ impl PeerTable {
                 s.step = msg.step;
                 s.stamp_ms = msg.stamp_ms;
                 s.received_ms = now_ms;
+                s.lateness_ms = lateness_ms;
+                s.transit = transit;
                 s.seq = msg.seq;
                 s.alive = true;
                 s
@@ -207,6 +262,31 @@ mod tests {
         assert!(t.get("car_3").is_none());
         t.on_alive(&id);
         assert!(t.on_pose(&msg("car_3", 3, 3, 12.0), 2).is_ok());
+    }
+
+    #[test]
+    fn lateness_ignores_the_clock_offset() {
+        // The sender's clock is 90 s ahead of mine; transit is 5 ms, then one pose 300 ms late.
+        let skew = 90_000;
+        let mut t = PeerTable::new();
+        let stamped = |seq: u64, at: u64| {
+            cape_protocol::Pose::new(AgentId::new("car_2").unwrap(), seq, 0.0, 0.0, 0.0)
+                .stamped(at + skew)
+        };
+        assert_eq!(t.on_pose(&stamped(1, 1_000), 1_005).unwrap().lateness_ms, 0);
+        assert_eq!(t.on_pose(&stamped(2, 1_200), 1_205).unwrap().lateness_ms, 0);
+        assert_eq!(t.on_pose(&stamped(3, 1_400), 1_705).unwrap().lateness_ms, 300);
+        // A quicker pose lowers the baseline.
+        assert_eq!(t.on_pose(&stamped(4, 1_800), 1_802).unwrap().lateness_ms, 0);
+        assert_eq!(t.on_pose(&stamped(5, 2_000), 2_012).unwrap().lateness_ms, 10);
+        // The sender's clock jumps back a minute and a half: a new baseline, not a pose that
+        // long in transit.
+        let back = cape_protocol::Pose::new(AgentId::new("car_2").unwrap(), 6, 0.0, 0.0, 0.0)
+            .stamped(2_200 + skew - 90_000);
+        assert_eq!(t.on_pose(&back, 2_205).unwrap().lateness_ms, 0);
+        // Without stamps nothing can be said: 0.
+        let plain = cape_protocol::Pose::new(AgentId::new("car_3").unwrap(), 1, 0.0, 0.0, 0.0);
+        assert_eq!(t.on_pose(&plain, 5).unwrap().lateness_ms, 0);
     }
 
     #[test]

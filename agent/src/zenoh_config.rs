@@ -1,5 +1,10 @@
 //! Zenoh configuration for an agent: a JSON5 file given with `--zenoh`, or the laptop
 //! default shipped as `fleet_configs/zenoh/laptop.json5`.
+//!
+//! The files a config names (TLS certificates and keys, the user/password dictionary) are
+//! taken relative to the config file, as every path in our own files is, and must exist when
+//! the config is loaded: a missing certificate is reported with the key that names it before
+//! any session opens, not as a failed handshake later.
 
 use std::path::{Path, PathBuf};
 
@@ -26,7 +31,29 @@ pub enum ZenohConfigError {
         /// What Zenoh said.
         message: String,
     },
+    /// A file the config names (a certificate, a key, the password dictionary) is missing.
+    #[error("{origin}: {key} names {path}, which cannot be read: {source}")]
+    MissingFile {
+        /// The config file.
+        origin: String,
+        /// The config key, e.g. `transport/link/tls/root_ca_certificate`.
+        key: &'static str,
+        /// The path, resolved against the config file's folder.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
 }
+
+/// The config keys whose values are paths of files the session reads at start.
+pub const FILE_KEYS: [&str; 6] = [
+    "transport/link/tls/root_ca_certificate",
+    "transport/link/tls/listen_private_key",
+    "transport/link/tls/listen_certificate",
+    "transport/link/tls/connect_private_key",
+    "transport/link/tls/connect_certificate",
+    "transport/auth/usrpwd/dictionary_file",
+];
 
 /// Loads the config at `path`, or the laptop default when `path` is `None`.
 pub fn load(path: Option<&Path>) -> Result<zenoh::Config, ZenohConfigError> {
@@ -37,9 +64,62 @@ pub fn load(path: Option<&Path>) -> Result<zenoh::Config, ZenohConfigError> {
                 path: p.to_path_buf(),
                 source,
             })?;
-            parse(&text, &p.display().to_string())
+            let origin = p.display().to_string();
+            let mut config = parse(&text, &origin)?;
+            let base = p.parent().unwrap_or_else(|| Path::new("."));
+            resolve_files(&mut config, base, &origin)?;
+            Ok(config)
         }
     }
+}
+
+/// Resolves every file the config names ([`FILE_KEYS`]) against `base` and checks that it
+/// can be read.
+pub fn resolve_files(
+    config: &mut zenoh::Config,
+    base: &Path,
+    origin: &str,
+) -> Result<(), ZenohConfigError> {
+    for key in FILE_KEYS {
+        let Some(named) = file_at(config, key) else {
+            continue;
+        };
+        let path = base.join(&named);
+        if let Err(source) = std::fs::File::open(&path) {
+            return Err(ZenohConfigError::MissingFile {
+                origin: origin.to_string(),
+                key,
+                path,
+                source,
+            });
+        }
+        if path != Path::new(&named) {
+            let value = serde_json::to_string(&path.display().to_string())
+                .unwrap_or_else(|_| "null".to_string());
+            config
+                .insert_json5(key, &value)
+                .map_err(|e| ZenohConfigError::Invalid {
+                    origin: origin.to_string(),
+                    message: format!("{key}: {e}"),
+                })?;
+        }
+    }
+    Ok(())
+}
+
+/// The path at `key`, if the config sets one.
+fn file_at(config: &zenoh::Config, key: &str) -> Option<String> {
+    let json = config.get_json(key).ok()?;
+    serde_json::from_str::<Option<String>>(&json).ok().flatten()
+}
+
+/// The session's mode as the config sets it (`peer` when unset, as Zenoh's default).
+pub fn mode(config: &zenoh::Config) -> String {
+    config
+        .get_json("mode")
+        .ok()
+        .and_then(|j| serde_json::from_str::<Option<String>>(&j).ok().flatten())
+        .unwrap_or_else(|| "peer".to_string())
 }
 
 /// Parses JSON5 config text; `origin` names it in errors.

@@ -10,6 +10,7 @@
 //! cooldown_steps = 3                # default 3
 //! step_hz = 5                       # default 5
 //! max_hold_steps = 10               # default 10
+//! max_pose_age_ms = 1000            # default 1000: an older peer pose is not trusted
 //! seed = 0                          # default 0
 //! [vehicle]
 //! footprint = [450, 200]
@@ -73,6 +74,10 @@ pub struct WorldParams {
     pub step_hz: f64,
     /// A vehicle that has held this many steps re-opens negotiation. Default 10.
     pub max_hold_steps: u32,
+    /// Live mode: a peer's pose older than this (ms, since it arrived, plus how late it
+    /// came) is not trusted as where the peer is: the runtime guard keeps clear of every
+    /// place the peer could have reached since. Default 1000.
+    pub max_pose_age_ms: u64,
     /// Seed for everything random in an episode. Default 0.
     pub seed: u64,
 }
@@ -86,6 +91,7 @@ impl Default for WorldParams {
             cooldown_steps: 3,
             step_hz: 5.0,
             max_hold_steps: 10,
+            max_pose_age_ms: 1000,
             seed: 0,
         }
     }
@@ -592,6 +598,8 @@ struct RawWorld {
     #[serde(default)]
     max_hold_steps: Option<Spanned<u32>>,
     #[serde(default)]
+    max_pose_age_ms: Option<Spanned<u64>>,
+    #[serde(default)]
     seed: Option<Spanned<u64>>,
 }
 
@@ -840,6 +848,17 @@ fn validate_world(src: &Source<'_>, w: &RawWorld) -> Result<WorldParams, FleetEr
             ))
         }
     };
+    let max_pose_age_ms = match &w.max_pose_age_ms {
+        None => d.max_pose_age_ms,
+        Some(s) if *s.get_ref() >= 1 => *s.get_ref(),
+        Some(s) => {
+            return Err(bad_number(
+                top(src, s.span(), "world.max_pose_age_ms"),
+                "at least 1 ms",
+                s.get_ref(),
+            ))
+        }
+    };
     Ok(WorldParams {
         max_steps,
         trigger_radius,
@@ -849,6 +868,7 @@ fn validate_world(src: &Source<'_>, w: &RawWorld) -> Result<WorldParams, FleetEr
             .map_or(d.cooldown_steps, |s| *s.get_ref()),
         step_hz,
         max_hold_steps,
+        max_pose_age_ms,
         seed: w.seed.as_ref().map_or(d.seed, |s| *s.get_ref()),
     })
 }
@@ -1142,7 +1162,7 @@ goal = "8"
     fn world_values_and_overrides() {
         let f = load(
             "fleet = \"x-1\"\nmap = \"maps/parking_lot.toml\"\n[world]\nmax_steps = 9\ntrigger_radius = 500.5\n\
-             cooldown_steps = 0\nstep_hz = 10\nmax_hold_steps = 4\nseed = 77\n\
+             cooldown_steps = 0\nstep_hz = 10\nmax_hold_steps = 4\nmax_pose_age_ms = 400\nseed = 77\n\
              [vehicle]\nfootprint = [400, 180]\nmax_step = 100\nsafety_margin = 0\nseparation = 10\n\
              [language]\nbackend = \"openai\"\ngoal = \"offline\"\n\
              [language.openai]\nbase_url = \"http://127.0.0.1:11434/v1\"\nmodel = \"qwen2.5vl:7b\"\nimages = false\n",
@@ -1156,6 +1176,7 @@ goal = "8"
                 cooldown_steps: 0,
                 step_hz: 10.0,
                 max_hold_steps: 4,
+                max_pose_age_ms: 400,
                 seed: 77
             }
         );

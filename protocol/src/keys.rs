@@ -10,6 +10,13 @@
 //! | `cape/<fleet>/sim/clock` | [`Key::SimClock`] | simulator | [`Tick`](crate::Tick) |
 //! | `cape/<fleet>/sim/<id>/state` | [`Key::SimState`] | simulator | [`VehicleState`](crate::VehicleState) of `<id>` |
 //! | `cape/<fleet>/sim/<id>/cmd` | [`Key::SimCmd`] | agent `<id>` | [`Command`](crate::Command) |
+//! | `cape/<fleet>/agent/<id>/probe` | [`Key::AgentProbe`] | agent `<id>`, at start (client mode) | anything: checks the network delivers what the agent puts |
+//! | `cape/<fleet>/agent/<id>/robot/pose` | [`Key::RobotPose`] | robot `<id>`'s adapter | [`RobotPose`](crate::RobotPose) |
+//! | `cape/<fleet>/agent/<id>/robot/cmd` | [`Key::RobotCmd`] | agent `<id>` | [`Command`](crate::Command) for the robot |
+//!
+//! The robot keys are defaults: `cape-agent run --body robot` takes others on its command
+//! line. They sit under the agent's own prefix, so a site ACL that lets each robot write only
+//! under `cape/<fleet>/agent/<its id>/**` covers them.
 //!
 //! Build a concrete key with [`Key::to_key_expr`] (or the shorthands such as [`pose`]),
 //! a subscription with [`KeyKind::subscription`], and read back which key a sample came on
@@ -55,6 +62,14 @@ pub enum Key {
     SimState(AgentId),
     /// `cape/<fleet>/sim/<id>/cmd`: motion commands of vehicle `<id>`.
     SimCmd(AgentId),
+    /// `cape/<fleet>/agent/<id>/probe`: the agent's start-up check that the network (a
+    /// router's access control) lets its own puts through.
+    AgentProbe(AgentId),
+    /// `cape/<fleet>/agent/<id>/robot/pose`: a real robot's pose, from its stack's adapter.
+    RobotPose(AgentId),
+    /// `cape/<fleet>/agent/<id>/robot/cmd`: the verified waypoint of each step, for the
+    /// robot's stack.
+    RobotCmd(AgentId),
 }
 
 /// The kind of a [`Key`], without its id: what a subscription selects.
@@ -77,11 +92,17 @@ pub enum KeyKind {
     SimState,
     /// See [`Key::SimCmd`].
     SimCmd,
+    /// See [`Key::AgentProbe`].
+    AgentProbe,
+    /// See [`Key::RobotPose`].
+    RobotPose,
+    /// See [`Key::RobotCmd`].
+    RobotCmd,
 }
 
 impl KeyKind {
     /// Every kind, in table order.
-    pub const ALL: [KeyKind; 8] = [
+    pub const ALL: [KeyKind; 11] = [
         KeyKind::AgentAlive,
         KeyKind::AgentPose,
         KeyKind::AgentLog,
@@ -90,6 +111,9 @@ impl KeyKind {
         KeyKind::SimClock,
         KeyKind::SimState,
         KeyKind::SimCmd,
+        KeyKind::AgentProbe,
+        KeyKind::RobotPose,
+        KeyKind::RobotCmd,
     ];
 
     /// The key expression that subscribes to every key of this kind in `fleet`, with `*` in
@@ -109,6 +133,9 @@ impl KeyKind {
             KeyKind::SimClock => format!("{ROOT}/{fleet}/sim/clock"),
             KeyKind::SimState => format!("{ROOT}/{fleet}/sim/{id}/state"),
             KeyKind::SimCmd => format!("{ROOT}/{fleet}/sim/{id}/cmd"),
+            KeyKind::AgentProbe => format!("{ROOT}/{fleet}/agent/{id}/probe"),
+            KeyKind::RobotPose => format!("{ROOT}/{fleet}/agent/{id}/robot/pose"),
+            KeyKind::RobotCmd => format!("{ROOT}/{fleet}/agent/{id}/robot/cmd"),
         }
     }
 }
@@ -125,6 +152,9 @@ impl Key {
             Key::SimClock => KeyKind::SimClock,
             Key::SimState(_) => KeyKind::SimState,
             Key::SimCmd(_) => KeyKind::SimCmd,
+            Key::AgentProbe(_) => KeyKind::AgentProbe,
+            Key::RobotPose(_) => KeyKind::RobotPose,
+            Key::RobotCmd(_) => KeyKind::RobotCmd,
         }
     }
 
@@ -139,7 +169,10 @@ impl Key {
             | Key::AgentLog(id)
             | Key::AgentSay(id)
             | Key::SimState(id)
-            | Key::SimCmd(id) => Some(id.as_str()),
+            | Key::SimCmd(id)
+            | Key::AgentProbe(id)
+            | Key::RobotPose(id)
+            | Key::RobotCmd(id) => Some(id.as_str()),
             Key::Session(s) => Some(s.as_str()),
             Key::SimClock => None,
         }
@@ -196,6 +229,21 @@ pub fn sim_cmd(fleet: &FleetId, id: &AgentId) -> String {
     Key::SimCmd(id.clone()).to_key_expr(fleet)
 }
 
+/// `cape/<fleet>/agent/<id>/probe`.
+pub fn probe(fleet: &FleetId, id: &AgentId) -> String {
+    Key::AgentProbe(id.clone()).to_key_expr(fleet)
+}
+
+/// `cape/<fleet>/agent/<id>/robot/pose`: the default key a robot's pose comes on.
+pub fn robot_pose(fleet: &FleetId, id: &AgentId) -> String {
+    Key::RobotPose(id.clone()).to_key_expr(fleet)
+}
+
+/// `cape/<fleet>/agent/<id>/robot/cmd`: the default key the robot's waypoints go on.
+pub fn robot_cmd(fleet: &FleetId, id: &AgentId) -> String {
+    Key::RobotCmd(id.clone()).to_key_expr(fleet)
+}
+
 /// Which key of `fleet` the concrete key expression `key` is, with its id.
 ///
 /// Returns `None` for a key of another fleet, a key of unknown shape, a key with a
@@ -213,6 +261,15 @@ pub fn parse_key(fleet: &FleetId, key: &str) -> Option<Key> {
                 "pose" => Some(Key::AgentPose(id)),
                 "log" => Some(Key::AgentLog(id)),
                 "say" => Some(Key::AgentSay(id)),
+                "probe" => Some(Key::AgentProbe(id)),
+                _ => None,
+            }
+        }
+        ["agent", id, "robot", topic] => {
+            let id = AgentId::new(*id).ok()?;
+            match *topic {
+                "pose" => Some(Key::RobotPose(id)),
+                "cmd" => Some(Key::RobotCmd(id)),
                 _ => None,
             }
         }
@@ -248,7 +305,10 @@ mod tests {
             Key::Session(SessionId::new("s0-0123456789abcdef").unwrap()),
             Key::SimClock,
             Key::SimState(a.clone()),
-            Key::SimCmd(a),
+            Key::SimCmd(a.clone()),
+            Key::AgentProbe(a.clone()),
+            Key::RobotPose(a.clone()),
+            Key::RobotCmd(a),
         ]
     }
 
@@ -267,6 +327,9 @@ mod tests {
                 "cape/demo/sim/clock",
                 "cape/demo/sim/car_1/state",
                 "cape/demo/sim/car_1/cmd",
+                "cape/demo/agent/car_1/probe",
+                "cape/demo/agent/car_1/robot/pose",
+                "cape/demo/agent/car_1/robot/cmd",
             ]
         );
     }
@@ -294,6 +357,9 @@ mod tests {
                 "cape/demo/sim/clock",
                 "cape/demo/sim/*/state",
                 "cape/demo/sim/*/cmd",
+                "cape/demo/agent/*/probe",
+                "cape/demo/agent/*/robot/pose",
+                "cape/demo/agent/*/robot/cmd",
             ]
         );
         assert_eq!(fleet_subscription(&f), "cape/demo/**");
@@ -321,6 +387,8 @@ mod tests {
             "cape/demo/sim/clock/x",
             "cape/demo/sim/car_1/teleport",
             "cape/demo/sim/@x/state",
+            "cape/demo/agent/car_1/robot/teleport",
+            "cape/demo/agent/car_1/robot",
             "/cape/demo/sim/clock",
         ] {
             assert_eq!(parse_key(&f, k), None, "{k:?}");

@@ -11,6 +11,8 @@
 //! - [`agent_to_observer`]: [`Decision`], the decision log (design §7.7, `decisions.jsonl`).
 //! - [`operator_to_agent`]: [`Instruction`], a human's words to one agent.
 //! - [`sim_to_agent`]: [`Tick`] (the lockstep clock) and [`VehicleState`] (the truth).
+//! - [`robot`]: [`RobotPose`], what a real robot's adapter reports to its own agent (the
+//!   agent answers with a [`Command`] per step on the robot command key).
 //! - [`agent_to_sim`]: [`Command`] (a waypoint or a hold for one step).
 //! - [`keys`]: every key expression, builders, subscriptions and [`parse_key`].
 //! - [`id`]: [`FleetId`], [`AgentId`], [`SessionId`], each validated as one key segment.
@@ -94,6 +96,7 @@ pub mod codec;
 pub mod id;
 pub mod keys;
 pub mod operator_to_agent;
+pub mod robot;
 pub mod session;
 pub mod sim_to_agent;
 
@@ -109,4 +112,5 @@ pub use codec::{
 pub use id::{AgentId, FleetId, IdError, SessionId, MAX_ID_LEN};
 pub use keys::{parse_key, Key, KeyKind};
 pub use operator_to_agent::Instruction;
+pub use robot::{decode_robot_pose, RobotPose};
 pub use sim_to_agent::{Tick, VehicleState, VehicleStatus};

@@ -33,6 +33,7 @@ impl AgentRunner for CapeAgentRunner {
             languages: None,
             seed,
             clock: None,
+            robot_keys: None,
         };
         Box::pin(async move {
             run_agent(opts, session, shutdown.wait())

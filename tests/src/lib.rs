@@ -447,6 +447,7 @@ impl InProcessFleet {
             languages: None,
             seed: 0,
             clock: Some(self.clock.clone()),
+            robot_keys: None,
         };
         let mut stop = self.stop.subscribe();
         let handle = tokio::spawn(run_agent(opts, session, async move {

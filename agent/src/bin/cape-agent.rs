@@ -1,13 +1,14 @@
 //! `cape-agent`: the process every vehicle runs, and `say`, the human–robot channel.
 //!
 //! ```text
-//! cape-agent run --fleet <fleet.toml> --id <id> [--body sim|kinematic] [--zenoh <cfg.json5>]
+//! cape-agent run --fleet <fleet.toml> --id <id> [--body sim|kinematic|robot] [--zenoh <cfg.json5>]
+//!                [--robot-pose-key KEY] [--robot-cmd-key KEY]
 //! cape-agent say --fleet <name> --to <id> "<instruction>" [--zenoh <cfg.json5>]
 //! ```
 //! Exit codes: 0 success, 1 runtime failure, 2 bad input (the message names the file, line
 //! and key, or the flag).
 
-use cape_agent::{run_agent, AgentOptions, BodyKind, Method};
+use cape_agent::{run_agent, AgentOptions, BodyKind, Method, RobotKeys};
 use cape_planner::fleet::Fleet;
 use cape_protocol::{encode, keys, AgentId, FleetId, Instruction, PROTOCOL_VERSION};
 use clap::{Parser, Subcommand};
@@ -33,10 +34,19 @@ enum Command {
         /// This vehicle's id, one of the fleet's agents.
         #[arg(long)]
         id: String,
-        /// How the vehicle moves: `kinematic` (integrates its own motion at step_hz) or
-        /// `sim` (the simulator's keys).
+        /// How the vehicle moves: `kinematic` (integrates its own motion at step_hz), `sim`
+        /// (the simulator's keys) or `robot` (a real robot: pose in, waypoints out, on the
+        /// robot keys).
         #[arg(long, default_value = "kinematic")]
         body: BodyKind,
+        /// With `--body robot`: the key the robot's adapter puts its pose on, JSON
+        /// `{x, y, theta, stamp_ms}` in the map frame [default: cape/<fleet>/agent/<id>/robot/pose].
+        #[arg(long, value_name = "KEY")]
+        robot_pose_key: Option<String>,
+        /// With `--body robot`: the key each step's command goes to
+        /// [default: cape/<fleet>/agent/<id>/robot/cmd].
+        #[arg(long, value_name = "KEY")]
+        robot_cmd_key: Option<String>,
         /// A Zenoh JSON5 config (default: the built-in laptop config, loopback only).
         #[arg(long)]
         zenoh: Option<PathBuf>,
@@ -139,6 +149,8 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             method,
             seed,
             stop_on_stdin_close,
+            robot_pose_key,
+            robot_cmd_key,
         } => {
             let fleet = Fleet::load(&fleet).map_err(bad)?;
             let id = AgentId::new(&id).map_err(|e| bad(format!("--id {id:?}: {e}")))?;
@@ -150,10 +162,33 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
                     known.join(", ")
                 )));
             }
+            let robot_keys = robot_keys(body, &fleet.name, &id, robot_pose_key, robot_cmd_key)?;
             let config = cape_agent::zenoh_config::load(zenoh.as_deref()).map_err(bad)?;
-            let session = zenoh::open(config)
-                .await
-                .map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))?;
+            let client = cape_agent::zenoh_config::mode(&config) == "client";
+            let session = zenoh::open(config.clone()).await.map_err(|e| {
+                anyhow::anyhow!(
+                    "cannot open the Zenoh session: {e}{}",
+                    if client {
+                        " (a client needs its router: check the address, and with TLS and \
+                         user/password the CA, this robot's certificate and its credentials)"
+                    } else {
+                        ""
+                    }
+                )
+            })?;
+            if client {
+                // Everything crosses the router: make sure its access control lets this
+                // agent's own traffic through before the robot moves.
+                let fleet_id = FleetId::new(&fleet.name).map_err(bad)?;
+                cape_agent::net::check_access(
+                    &session,
+                    config,
+                    &fleet_id,
+                    &id,
+                    Duration::from_secs(5),
+                )
+                .await?;
+            }
             let opts = AgentOptions {
                 fleet: Arc::new(fleet),
                 id,
@@ -162,6 +197,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
                 languages: None,
                 seed,
                 clock: None,
+                robot_keys,
             };
             let shutdown = async move {
                 if stop_on_stdin_close {
@@ -201,6 +237,39 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             timeout,
         } => say(&fleet, &to, &instruction, &from, zenoh, timeout).await,
     }
+}
+
+/// The robot body's keys from the command line: only with `--body robot`, each a concrete
+/// Zenoh key (no wildcards).
+fn robot_keys(
+    body: BodyKind,
+    fleet: &str,
+    id: &AgentId,
+    pose: Option<String>,
+    cmd: Option<String>,
+) -> anyhow::Result<Option<RobotKeys>> {
+    if body != BodyKind::Robot {
+        if pose.is_some() || cmd.is_some() {
+            return Err(bad(
+                "--robot-pose-key and --robot-cmd-key go with --body robot only",
+            ));
+        }
+        return Ok(None);
+    }
+    let fleet = FleetId::new(fleet).map_err(|e| bad(format!("fleet {fleet:?}: {e}")))?;
+    let defaults = RobotKeys::defaults(&fleet, id);
+    let check = |flag: &str, key: Option<String>, default: String| match key {
+        None => Ok(default),
+        Some(k) => match zenoh::key_expr::KeyExpr::try_from(k.clone()) {
+            Ok(_) if !k.contains('*') && !k.contains('$') => Ok(k),
+            Ok(_) => Err(bad(format!("{flag} {k:?}: a concrete key, without wildcards"))),
+            Err(e) => Err(bad(format!("{flag} {k:?}: not a Zenoh key: {e}"))),
+        },
+    };
+    Ok(Some(RobotKeys {
+        pose: check("--robot-pose-key", pose, defaults.pose)?,
+        cmd: check("--robot-cmd-key", cmd, defaults.cmd)?,
+    }))
 }
 
 async fn say(
