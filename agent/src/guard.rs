@@ -356,7 +356,13 @@ mod tests {
         let step_ms = 200;
         // 0.9 s old, within a max age of 1 s: trusted, grown by at most three steps (450).
         let age = |elapsed| Age::live(elapsed, step_ms, 1_000);
-        assert_eq!(age(900), Age::Millis { elapsed: 900, step_ms });
+        assert_eq!(
+            age(900),
+            Age::Millis {
+                elapsed: 900,
+                step_ms
+            }
+        );
         assert!(check_step(&v, &from, &to, &peers, |_, _| (age(900), PeerRule::Stays)).is_ok());
         // 2.4 s old, beyond it: the same three steps would still pass, but the peer may have
         // made twelve (1,800): the step is refused.
@@ -369,13 +375,17 @@ mod tests {
             PeerRule::Stays
         ))
         .is_ok());
-        let b = check_step(&v, &from, &to, &peers, |_, _| (age(2_400), PeerRule::Stays))
-            .unwrap_err();
+        let b =
+            check_step(&v, &from, &to, &peers, |_, _| (age(2_400), PeerRule::Stays)).unwrap_err();
         assert_eq!(b.peer, "car_2");
         assert!(b.to_string().contains("2.4 s old, not trusted"), "{b}");
         // Backing away from it is still allowed (never frozen by a silent peer).
         let back = Pose::new(0.0, 500.0, 0.0);
-        assert!(check_step(&v, &from, &back, &peers, |_, _| (age(2_400), PeerRule::Stays)).is_ok());
+        assert!(check_step(&v, &from, &back, &peers, |_, _| (
+            age(2_400),
+            PeerRule::Stays
+        ))
+        .is_ok());
     }
 
     #[test]

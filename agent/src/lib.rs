@@ -13,7 +13,5 @@ pub mod net;
 pub mod peers;
 pub mod zenoh_config;
 
-pub use agent::{
-    run_agent, AgentError, AgentOptions, AgentReport, BodyKind, Outcome, RobotKeys,
-};
+pub use agent::{run_agent, AgentError, AgentOptions, AgentReport, BodyKind, Outcome, RobotKeys};
 pub use cape::{Languages, Method};

@@ -275,10 +275,16 @@ mod tests {
         };
         assert_eq!(t.on_pose(&stamped(1, 1_000), 1_005).unwrap().lateness_ms, 0);
         assert_eq!(t.on_pose(&stamped(2, 1_200), 1_205).unwrap().lateness_ms, 0);
-        assert_eq!(t.on_pose(&stamped(3, 1_400), 1_705).unwrap().lateness_ms, 300);
+        assert_eq!(
+            t.on_pose(&stamped(3, 1_400), 1_705).unwrap().lateness_ms,
+            300
+        );
         // A quicker pose lowers the baseline.
         assert_eq!(t.on_pose(&stamped(4, 1_800), 1_802).unwrap().lateness_ms, 0);
-        assert_eq!(t.on_pose(&stamped(5, 2_000), 2_012).unwrap().lateness_ms, 10);
+        assert_eq!(
+            t.on_pose(&stamped(5, 2_000), 2_012).unwrap().lateness_ms,
+            10
+        );
         // The sender's clock jumps back a minute and a half: a new baseline, not a pose that
         // long in transit.
         let back = cape_protocol::Pose::new(AgentId::new("car_2").unwrap(), 6, 0.0, 0.0, 0.0)

@@ -198,11 +198,20 @@ mod tests {
         for entry in std::fs::read_dir(dir).expect("fleet_configs/zenoh") {
             let path = entry.expect("entry").path();
             if path.extension().is_some_and(|e| e == "json5") {
-                load(Some(&path)).unwrap_or_else(|e| panic!("{e}"));
+                match load(Some(&path)) {
+                    Ok(_) => {}
+                    // The secure configs name certificates each site makes for itself.
+                    Err(ZenohConfigError::MissingFile { key, .. })
+                        if path.to_string_lossy().contains("secure-") =>
+                    {
+                        assert!(FILE_KEYS.contains(&key));
+                    }
+                    Err(e) => panic!("{e}"),
+                }
                 n += 1;
             }
         }
-        assert!(n >= 2, "expected the shipped configs, found {n}");
+        assert!(n >= 7, "expected the shipped configs, found {n}");
     }
 
     #[test]
@@ -215,5 +224,40 @@ mod tests {
         assert!(err.contains("bad.json5"), "{err}");
         let missing = load(Some(&dir.join("missing.json5"))).expect_err("must fail");
         assert!(matches!(missing, ZenohConfigError::Read { .. }));
+        // A certificate that is not there is named with its key, relative to the file.
+        let tls = dir.join("tls.json5");
+        std::fs::write(
+            &tls,
+            "{ mode: \"client\", transport: { link: { tls: { root_ca_certificate: \"certs/ca.pem\" } } } }",
+        )
+        .expect("write");
+        let err = load(Some(&tls)).expect_err("must fail");
+        let text = err.to_string();
+        assert!(
+            matches!(
+                err,
+                ZenohConfigError::MissingFile {
+                    key: "transport/link/tls/root_ca_certificate",
+                    ..
+                }
+            ),
+            "{text}"
+        );
+        assert!(
+            text.contains("tls.json5") && text.contains("certs/ca.pem"),
+            "{text}"
+        );
+        // Once it exists, the config takes the path resolved against the file's folder.
+        std::fs::create_dir_all(dir.join("certs")).expect("certs");
+        std::fs::write(dir.join("certs/ca.pem"), "x").expect("write");
+        let config = load(Some(&tls)).expect("loads");
+        let got = config
+            .get_json("transport/link/tls/root_ca_certificate")
+            .expect("key");
+        assert!(
+            got.contains(&dir.join("certs/ca.pem").display().to_string()),
+            "{got}"
+        );
+        assert_eq!(mode(&config), "client");
     }
 }

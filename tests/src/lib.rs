@@ -347,10 +347,40 @@ pub struct InProcessFleet {
     pub endpoints: Vec<String>,
     stop: tokio::sync::watch::Sender<bool>,
     clock: StepClock,
+    session_for: SessionFor,
     agents: Vec<(
         String,
         tokio::task::JoinHandle<Result<AgentReport, cape_agent::AgentError>>,
     )>,
+}
+
+/// The Zenoh config of each agent's session, by agent id.
+pub type SessionFor = Arc<dyn Fn(&str) -> zenoh::Config + Send + Sync>;
+
+/// The network an [`InProcessFleet`] runs on: the hub the observer listens on, and how each
+/// agent's session is configured.
+pub struct Network {
+    /// The hub session: a loopback peer, or a router (the secure site's).
+    pub hub: Session,
+    /// The hub's endpoints.
+    pub endpoints: Vec<String>,
+    /// Each agent's session config.
+    pub session_for: SessionFor,
+}
+
+impl Network {
+    /// A loopback peer hub, with every agent a loopback peer connected to it.
+    pub async fn loopback() -> Network {
+        let (hub, endpoints) = open_hub().await;
+        let connect = endpoints.clone();
+        Network {
+            hub,
+            endpoints,
+            session_for: Arc::new(move |_| {
+                cape_agent::zenoh_config::loopback_peer(&connect).expect("loopback config")
+            }),
+        }
+    }
 }
 
 /// How long the test clock waits for a vehicle's command before stepping on without it:
@@ -382,8 +412,36 @@ impl InProcessFleet {
     pub async fn start_paused(fleet: Fleet, ids: &[&str], method: Method) -> InProcessFleet {
         init_logging();
         let turn = ONE_FLEET_AT_A_TIME.lock().await;
+        Self::start_paused_on(Network::loopback().await, turn, fleet, ids, method).await
+    }
+
+    /// Like [`start`](Self::start), on `network` (e.g. clients of a secure router).
+    pub async fn start_on(
+        network: Network,
+        fleet: Fleet,
+        ids: &[&str],
+        method: Method,
+    ) -> InProcessFleet {
+        init_logging();
+        let turn = ONE_FLEET_AT_A_TIME.lock().await;
+        let run = Self::start_paused_on(network, turn, fleet, ids, method).await;
+        run.go().await;
+        run
+    }
+
+    async fn start_paused_on(
+        network: Network,
+        turn: tokio::sync::MutexGuard<'static, ()>,
+        fleet: Fleet,
+        ids: &[&str],
+        method: Method,
+    ) -> InProcessFleet {
         let fleet = Arc::new(fleet);
-        let (hub, endpoints) = open_hub().await;
+        let Network {
+            hub,
+            endpoints,
+            session_for,
+        } = network;
         let exits = fleet
             .map
             .places
@@ -414,6 +472,7 @@ impl InProcessFleet {
             endpoints,
             stop,
             clock,
+            session_for,
             agents: vec![],
         };
         let all: Vec<String> = fleet.agents.iter().map(|a| a.id.clone()).collect();
@@ -438,7 +497,10 @@ impl InProcessFleet {
 
     /// Starts one more agent.
     pub async fn spawn(&mut self, id: &str, method: Method) {
-        let session = open_peer(&self.endpoints).await;
+        let config = (self.session_for)(id);
+        let session = within("open an agent's session", zenoh::open(config))
+            .await
+            .expect("open an agent's session");
         let opts = AgentOptions {
             fleet: self.fleet.clone(),
             id: AgentId::new(id).expect("agent id"),

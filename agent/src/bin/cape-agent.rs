@@ -262,7 +262,9 @@ fn robot_keys(
         None => Ok(default),
         Some(k) => match zenoh::key_expr::KeyExpr::try_from(k.clone()) {
             Ok(_) if !k.contains('*') && !k.contains('$') => Ok(k),
-            Ok(_) => Err(bad(format!("{flag} {k:?}: a concrete key, without wildcards"))),
+            Ok(_) => Err(bad(format!(
+                "{flag} {k:?}: a concrete key, without wildcards"
+            ))),
             Err(e) => Err(bad(format!("{flag} {k:?}: not a Zenoh key: {e}"))),
         },
     };
