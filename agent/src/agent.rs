@@ -376,14 +376,18 @@ pub async fn run_agent(
                 agent.drive(body, &link, rx, jobs_rx, shutdown).await
             }
             (None, Some(Ok((fixes, publisher)))) => {
-                let body = RobotBody::new(
+                let mut body = RobotBody::new(
                     opts.id.clone(),
                     fixes,
                     publisher,
                     fleet.world.step_hz,
                     Duration::from_millis(fleet.world.max_pose_age_ms),
                 );
-                agent.drive(body, &link, rx, jobs_rx, shutdown).await
+                let driven = agent.drive(&mut body, &link, rx, jobs_rx, shutdown).await;
+                // However the agent stops, a real robot is left holding, not on its last
+                // waypoint command.
+                body.stop(agent.report.steps).await;
+                driven
             }
             (None, None) => {
                 let body = match &opts.clock {

@@ -54,6 +54,22 @@ pub trait Body: Send {
     ) -> impl std::future::Future<Output = Result<(), BodyError>> + Send;
 }
 
+impl<B: Body> Body for &mut B {
+    fn next_step(
+        &mut self,
+    ) -> impl std::future::Future<Output = Result<StepStart, BodyError>> + Send {
+        (**self).next_step()
+    }
+
+    fn command(
+        &mut self,
+        step: u64,
+        motion: &Motion,
+    ) -> impl std::future::Future<Output = Result<(), BodyError>> + Send {
+        (**self).command(step, motion)
+    }
+}
+
 /// A body that integrates its own motion at a fixed rate: each step it moves to the
 /// commanded waypoint (never further than `max_step`) or holds. The move takes the whole
 /// step: the pose reported at the start of the next step is where the command led.
@@ -397,6 +413,16 @@ impl RobotBody {
             step: 0,
             max_pose_age,
             fresh: true,
+        }
+    }
+
+    /// Tells the robot to hold: the agent is stopping.
+    pub async fn stop(&mut self, step: u64) {
+        let hold = Motion::Hold {
+            reason: Some("agent stopping".to_string()),
+        };
+        if let Err(e) = self.send(step, &hold).await {
+            tracing::warn!(id = %self.id, error = %e, "could not tell the robot to hold");
         }
     }
 

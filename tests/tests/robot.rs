@@ -199,15 +199,21 @@ async fn a_robot_is_driven_to_its_goal_through_its_keys_and_held_while_its_pose_
     let report = within("agent stop", agent).await.unwrap().unwrap();
     within("reporter stop", reporter).await.unwrap();
     assert_eq!(report.outcome, cape_agent::Outcome::Arrived, "{report:?}");
+    within("the stopping agent's last hold", async {
+        while !held_for(&robot, "agent stopping") {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    })
+    .await;
     assert!(
         report.drops.malformed >= 1,
         "garbage poses not counted: {:?}",
         report.drops
     );
     // Every commanded waypoint is one step long at most.
-    let r = robot.lock().unwrap();
+    let commands = robot.lock().unwrap().commands.clone();
     let mut at = spec.start_pose;
-    for c in &r.commands {
+    for c in &commands {
         if let Motion::Waypoint { x, y, theta } = c.motion {
             let to = Pose::new(x, y, theta);
             assert!(
@@ -218,7 +224,6 @@ async fn a_robot_is_driven_to_its_goal_through_its_keys_and_held_while_its_pose_
             at = to;
         }
     }
-    drop(r);
     let _ = within("adapter close", adapter.close()).await;
     let _ = within("hub close", hub.close()).await;
 }
