@@ -92,3 +92,35 @@ fn a_zenoh_config_naming_a_missing_certificate_is_refused_with_its_key() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The shipped systemd unit runs a command line this binary accepts, with every variable it
+/// uses set in the shipped env file.
+#[test]
+fn the_systemd_unit_runs_a_valid_command_line() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../fleet_configs/systemd");
+    let unit = std::fs::read_to_string(format!("{dir}/cape-agent.service")).unwrap();
+    let env = std::fs::read_to_string(format!("{dir}/agent.env")).unwrap();
+    let vars: std::collections::BTreeMap<&str, &str> = env
+        .lines()
+        .filter(|l| !l.trim_start().starts_with('#'))
+        .filter_map(|l| l.split_once('='))
+        .collect();
+    let exec = unit
+        .lines()
+        .find_map(|l| l.strip_prefix("ExecStart="))
+        .unwrap();
+    let mut args: Vec<String> = exec.split_whitespace().skip(1).map(String::from).collect();
+    for a in &mut args {
+        if let Some(name) = a.strip_prefix("${").and_then(|r| r.strip_suffix('}')) {
+            let value = vars
+                .get(name)
+                .unwrap_or_else(|| panic!("agent.env lacks {name}"));
+            *a = value.to_string();
+        }
+    }
+    // The flags parse; what stops it is the missing fleet file (a bad-input exit, named).
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (code, err) = run(&args);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("/etc/cape/fleet.toml"), "{err}");
+}
