@@ -194,6 +194,10 @@ const REPLAN_STEPS: u64 = 5;
 /// after which I plan around it.
 const BLOCKED_REPLAN_HOLDS: u32 = 3;
 
+/// Guard holds for a lost peer after which (and every so many after) a vehicle plans around
+/// its last pose.
+const LOST_REPLAN_HOLDS: u32 = 3;
+
 /// How long, in lockstep, the agent waits for its live peers' poses of a step before it
 /// decides without them.
 const POSE_BARRIER: Duration = Duration::from_millis(10_000);
@@ -296,6 +300,20 @@ pub async fn run_agent(
     let (jobs_tx, jobs_rx) = mpsc::unbounded_channel();
     let seed = fleet.world.seed ^ opts.seed ^ fnv(opts.id.as_str());
 
+    // Live, the fleet file's roster is who to wait for at the start: a peer on a slow link
+    // may be heard from only after this vehicle would have set off (in lockstep the world
+    // starts once every agent is alive). Bounded like any unplaced peer.
+    let roster: std::collections::BTreeMap<AgentId, u64> = if lockstep {
+        std::collections::BTreeMap::new()
+    } else {
+        fleet
+            .agents
+            .iter()
+            .filter(|a| a.id != opts.id.as_str())
+            .filter_map(|a| AgentId::new(&a.id).ok())
+            .map(|id| (id, 0))
+            .collect()
+    };
     let mut agent = Vehicle {
         id: opts.id.clone(),
         fleet: fleet.clone(),
@@ -318,7 +336,7 @@ pub async fn run_agent(
         first_by_round: std::collections::HashMap::new(),
         lost_holds: 0,
         blocked_by: None,
-        unplaced: std::collections::BTreeMap::new(),
+        unplaced: roster,
         pending: None,
         barrier_since: None,
         announced_at: None,
@@ -1185,6 +1203,7 @@ impl Vehicle {
         // a vehicle never waits forever for a peer that is gone (§7.9).
         let trust_lost = self.lost_holds >= self.fleet.world.max_hold_steps;
         let max_pose_age_ms = self.fleet.world.max_pose_age_ms;
+        let max_latency_ms = self.fleet.world.max_latency_ms;
         let map = &self.fleet.map;
         let my_activity = guard::activity(self.history.iter(), map);
         let me = self.id.as_str();
@@ -1201,20 +1220,29 @@ impl Vehicle {
                     match (lockstep, p.step) {
                         (true, Some(ps)) => Age::Steps(my_step.saturating_sub(ps) + 1),
                         // Live: since it arrived, plus how late it came (its stamps
-                        // against the quickest seen; the clocks' offset cancels).
+                        // against the quickest seen; the clocks' offset cancels), plus the
+                        // transit delay every pose may share (a bound: nothing measures it).
                         _ => Age::live(
-                            now.saturating_sub(p.received_ms) + p.lateness_ms,
+                            now.saturating_sub(p.received_ms) + p.lateness_ms + max_latency_ms,
                             step_ms,
                             max_pose_age_ms,
                         ),
                     }
                 };
                 // A lost peer is not going anywhere of its own accord: it is where it was.
+                // Live, the two sides see each other's poses at different times (a late link,
+                // or just the moment a car starts), so who is moving or standing is not known
+                // alike: only the negotiated order and the ids are, and only they decide.
+                let (mine_now, theirs_now) = if lockstep {
+                    (my_activity, guard::activity(p.history.iter(), map))
+                } else {
+                    (guard::Activity::Moving, guard::Activity::Moving)
+                };
                 let mine = !p.alive
                     || standing
                     || guard::right_of_way(
-                        my_activity,
-                        guard::activity(p.history.iter(), map),
+                        mine_now,
+                        theirs_now,
                         self.first_by_round.get(id).copied(),
                         me,
                         id,
@@ -1268,8 +1296,10 @@ impl Vehicle {
                 }
                 if for_lost {
                     self.lost_holds += 1;
-                    if replans && self.lost_holds == 3 && !self.planning {
-                        // Plan around the gone peer's last pose rather than wait on it.
+                    if replans && self.lost_holds % LOST_REPLAN_HOLDS == 0 && !self.planning {
+                        // Plan around the gone peer's last pose rather than wait on it; and
+                        // again while still held (the first plan may have been made around
+                        // where it was grown to, or the others have moved since).
                         tracing::info!(id = %self.id, peer = %b.peer, "planning around a lost peer");
                         let members = vec![self.id.to_string()];
                         self.start_round(None, vec![], members, self.rounds);

@@ -25,9 +25,9 @@ use cape_planner::collision::{footprint_gap, step_separation, SEPARATION_TOLERAN
 use cape_planner::geom::{Footprint, Pose, VehicleParams};
 use cape_planner::map::{Map, PlaceKind};
 
-/// At most this many steps' worth of unseen motion grow a peer whose pose is late but still
-/// trusted ([`Age::Steps`], [`Age::Millis`]); an untrusted one ([`Age::Untrusted`]) grows by
-/// all of it.
+/// At most this many steps' worth of unseen motion grow a peer in lockstep ([`Age::Steps`]:
+/// one the simulator no longer steps stays where it was). Live ages grow by all of it
+/// ([`Age::Millis`] is at most `max_pose_age_ms` old; an [`Age::Untrusted`] one is older).
 pub const MAX_STALE_STEPS: f64 = 3.0;
 
 /// How old a peer's pose is, in steps.
@@ -255,9 +255,7 @@ fn stale_growth(vehicle: &VehicleParams, age: Age) -> f64 {
         // A pose from the step before mine is fresh: it is the latest there can be.
         Age::Steps(n) => (n.saturating_sub(1) as f64).min(MAX_STALE_STEPS),
         // On its own clock a peer may be anywhere in its current step as well.
-        Age::Millis { elapsed, step_ms } => {
-            (elapsed as f64 / step_ms.max(1) as f64).min(MAX_STALE_STEPS)
-        }
+        Age::Millis { elapsed, step_ms } => elapsed as f64 / step_ms.max(1) as f64,
         Age::Untrusted { elapsed, step_ms } => elapsed as f64 / step_ms.max(1) as f64 + 1.0,
     };
     steps * vehicle.max_step
@@ -349,13 +347,14 @@ mod tests {
     #[test]
     fn an_untrusted_pose_grows_by_all_it_could_have_moved() {
         let v = VehicleParams::default();
-        // Gap 1,550 between the footprints.
-        let peers = table(&[("car_2", [2100.0, 500.0, 0.0])]);
+        // 300 between the footprints after my step; one step a second.
+        let peers = table(&[("car_2", [950.0, 500.0, 0.0])]);
         let from = Pose::new(100.0, 500.0, 0.0);
         let to = Pose::new(200.0, 500.0, 0.0);
-        let step_ms = 200;
-        // 0.9 s old, within a max age of 1 s: trusted, grown by at most three steps (450).
+        let step_ms = 1_000;
         let age = |elapsed| Age::live(elapsed, step_ms, 1_000);
+        // 0.9 s old, within a max age of 1 s: trusted, grown by the 0.9 steps it could have
+        // made (135): the step passes.
         assert_eq!(
             age(900),
             Age::Millis {
@@ -364,25 +363,22 @@ mod tests {
             }
         );
         assert!(check_step(&v, &from, &to, &peers, |_, _| (age(900), PeerRule::Stays)).is_ok());
-        // 2.4 s old, beyond it: the same three steps would still pass, but the peer may have
-        // made twelve (1,800): the step is refused.
-        assert!(age(2_400).is_untrusted());
-        assert!(check_step(&v, &from, &to, &peers, |_, _| (
-            Age::Millis {
-                elapsed: 2_400,
-                step_ms
-            },
-            PeerRule::Stays
-        ))
-        .is_ok());
+        // 1.3 s old, beyond it: the 1.3 steps since and the one it may be making now (345):
+        // refused, where the same age still trusted (195) would pass.
+        assert!(age(1_300).is_untrusted());
+        let trusted = Age::Millis {
+            elapsed: 1_300,
+            step_ms,
+        };
+        assert!(check_step(&v, &from, &to, &peers, |_, _| (trusted, PeerRule::Stays)).is_ok());
         let b =
-            check_step(&v, &from, &to, &peers, |_, _| (age(2_400), PeerRule::Stays)).unwrap_err();
+            check_step(&v, &from, &to, &peers, |_, _| (age(1_300), PeerRule::Stays)).unwrap_err();
         assert_eq!(b.peer, "car_2");
-        assert!(b.to_string().contains("2.4 s old, not trusted"), "{b}");
+        assert!(b.to_string().contains("1.3 s old, not trusted"), "{b}");
         // Backing away from it is still allowed (never frozen by a silent peer).
         let back = Pose::new(0.0, 500.0, 0.0);
         assert!(check_step(&v, &from, &back, &peers, |_, _| (
-            age(2_400),
+            age(1_300),
             PeerRule::Stays
         ))
         .is_ok());

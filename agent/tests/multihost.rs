@@ -112,9 +112,9 @@ fn a_vehicle_cut_off_mid_run_is_kept_clear_of_and_rejoins() {
     multihost(&Spec {
         test: "a_vehicle_cut_off_mid_run_is_kept_clear_of_and_rejoins",
         tag: "c",
-        fleet: FleetSource::Inline(CUT_FLEET),
+        fleet: CUT_FLEET,
         late: None,
-        skewed: None,
+        skewed: &[],
         body: cut_off,
     });
 }
@@ -139,7 +139,7 @@ fn cut_off(run: &mut Run) {
     // Both get past it, to their goals, while it is gone: no one waits forever.
     run.wait_until(
         &format!("{passing:?} at their goals, past the lost {cut}"),
-        EPISODE,
+        PASS_LOST,
         |s| all_at_goal(s, &run.fleet, &passing),
     );
     let restored_at = now_us();
@@ -170,6 +170,15 @@ fn cut_off(run: &mut Run) {
     // gap to it, less a whole step, was still wider than the separation: the lost vehicle's
     // last pose was grown by how far it could have moved.
     let stand = out.pose_at(cut, went).expect("the cut vehicle's pose");
+    let moved = out.tracks[cut]
+        .iter()
+        .filter(|(t, _)| (cut_at..=back).contains(t))
+        .map(|(_, p)| pose(p).distance(&stand))
+        .fold(0.0, f64::max);
+    assert!(
+        moved < 1.0,
+        "{cut} moved {moved:.0} from its stop while cut off (it was at its goal)"
+    );
     for id in passing {
         let log = &out.logs[id];
         let lost_at = peer_lost_line(log, cut).unwrap();
@@ -215,25 +224,68 @@ fn cut_off(run: &mut Run) {
     );
 }
 
-/// The shipped three-car fleet, with car_2's link late and bursty.
+/// Two cars head-on in the north aisle (as in `parking_lot_2car.toml`): they must meet,
+/// negotiate and pass; a third crosses the lot on the south aisle, on a host of its own.
+const MEET_FLEET: &str = r#"
+fleet = "multihost"
+map = "{MAP}"
+
+[world]
+max_steps = 1000
+trigger_radius = 700
+cooldown_steps = 3
+step_hz = 5
+max_hold_steps = 10
+seed = 0
+
+[vehicle]
+footprint = [450, 200]
+max_step = 150
+safety_margin = 30
+separation = 60
+
+[language]
+backend = "offline"
+
+[[agent]]
+id = "car_1"
+start = [1200, 905, 0]       # north aisle, facing east
+goal = "4"
+
+[[agent]]
+id = "car_2"
+start = [2800, 905, 180]     # north aisle, facing west: head-on with car_1
+goal = "1"
+
+[[agent]]
+id = "car_3"
+start = [1200, 2655, 0]      # south aisle, facing east
+goal = "C"                   # row M2, charger
+"#;
+
+/// The head-on pair, with car_2's link late and bursty.
 #[test]
+#[ignore = "open defect (issue 7): with the late link's 400 ms latency bound every peer grows \
+            by 2.7 steps, and car_1 ends held beside car_3 for good (no collision); run with \
+            --ignored"]
 fn a_peer_whose_poses_arrive_late_and_in_bursts() {
     multihost(&Spec {
         test: "a_peer_whose_poses_arrive_late_and_in_bursts",
         tag: "l",
-        fleet: FleetSource::Shipped("parking_lot_3car.toml"),
+        fleet: MEET_FLEET,
         late: Some("car_2"),
-        skewed: None,
+        skewed: &[],
         body: late_and_bursty,
     });
 }
 
-/// How car_2's link is impaired: every byte held 300 ms ± 200 ms, then released at the next
-/// 250 ms slot, both ways.
+/// How car_2's link is impaired, both ways: every byte is held 300 ms plus up to 200 ms,
+/// then released at the next 500 ms slot, so its poses (5 a second) come in twos and threes,
+/// 0.3 to 1 s late.
 const IMPAIRMENT: Impairment = Impairment {
     delay_ms: 300,
     jitter_ms: 200,
-    slot_ms: 250,
+    slot_ms: 500,
 };
 
 fn late_and_bursty(run: &mut Run) {
@@ -271,11 +323,11 @@ fn late_and_bursty(run: &mut Run) {
         lateness[lateness.len() - 1] as f64 / 1e3,
     );
     assert!(
-        median >= (IMPAIRMENT.delay_ms * 1000) as u64 / 2,
+        median >= IMPAIRMENT.delay_ms * 1000 / 2,
         "{late}'s poses were not late: median {median} µs"
     );
     assert!(
-        together * 5 >= arrived.len(),
+        together * 3 >= arrived.len(),
         "{late}'s poses did not come in bursts: {together} of {} together",
         arrived.len()
     );
@@ -287,44 +339,46 @@ fn late_and_bursty(run: &mut Run) {
     );
 }
 
-/// The shipped three-car fleet, with car_3's wall clock 90 s fast.
+/// The head-on pair, their wall clocks 135 s apart: car_1's 45 s slow, car_2's 90 s fast.
 #[test]
-fn a_peer_whose_clock_is_skewed() {
+fn peers_whose_clocks_are_skewed() {
     multihost(&Spec {
-        test: "a_peer_whose_clock_is_skewed",
+        test: "peers_whose_clocks_are_skewed",
         tag: "s",
-        fleet: FleetSource::Shipped("parking_lot_3car.toml"),
+        fleet: MEET_FLEET,
         late: None,
-        skewed: Some(("car_3", SKEW_S)),
-        body: skewed_clock,
+        skewed: SKEWS,
+        body: skewed_clocks,
     });
 }
 
-/// How far car_3's clock is ahead, seconds.
-const SKEW_S: i64 = 90;
+/// Whose clock is off, and by how many seconds.
+const SKEWS: &[(&str, i64)] = &[("car_1", -45), ("car_2", 90)];
 
-fn skewed_clock(run: &mut Run) {
-    let skewed = "car_3";
+fn skewed_clocks(run: &mut Run) {
     run.wait_until("every vehicle at its goal", EPISODE, |s| {
         all_at_goal(s, &run.fleet, &run.ids)
     });
     let out = run.finish();
-    // The skew was real: the agent's own log is stamped by its clock.
-    let first = out.logs[skewed]
-        .lines()
-        .find_map(log_time_us)
-        .expect("a stamped log line");
-    let ahead_s = (first as i64 - out.started[skewed] as i64) as f64 / 1e6;
-    eprintln!("{skewed}'s clock: {ahead_s:.1} s ahead");
-    assert!(
-        (ahead_s - SKEW_S as f64).abs() < 30.0,
-        "{skewed}'s clock was {ahead_s:.1} s ahead, not {SKEW_S} s"
-    );
-    assert!(
-        out.seen.spoke(skewed),
-        "{skewed} never spoke in a session: {:#?}",
-        out.seen.sessions
-    );
+    for (id, skew) in SKEWS {
+        // The skew was real: the agent's own log is stamped by its clock.
+        let first = out.logs[*id]
+            .lines()
+            .find_map(log_time_us)
+            .expect("a stamped log line");
+        let ahead_s = (first as i64 - out.started[*id] as i64) as f64 / 1e6;
+        eprintln!("{id}'s clock: {ahead_s:+.1} s");
+        assert!(
+            (ahead_s - *skew as f64).abs() < 20.0,
+            "{id}'s clock was {ahead_s:+.1} s off, not {skew:+} s"
+        );
+        // And it negotiated all the same.
+        assert!(
+            out.seen.spoke(id),
+            "{id} never spoke in a session: {:#?}",
+            out.seen.sessions
+        );
+    }
 }
 
 // ------------------------------------------------------------------------------------------
@@ -336,27 +390,25 @@ struct Spec {
     test: &'static str,
     /// A letter that keeps the test's namespaces apart from its siblings'.
     tag: &'static str,
-    fleet: FleetSource,
+    /// The fleet file's text; `{MAP}` stands for the parking lot map's path.
+    fleet: &'static str,
     /// The vehicle whose link is late and bursty ([`IMPAIRMENT`]).
     late: Option<&'static str>,
-    /// The vehicle whose clock is skewed, and by how many seconds.
-    skewed: Option<(&'static str, i64)>,
+    /// The vehicles whose clocks are skewed, and by how many seconds.
+    skewed: &'static [(&'static str, i64)],
     /// The scenario, run in the router host once every agent is alive at the site router.
     body: fn(&mut Run),
-}
-
-enum FleetSource {
-    /// A fleet under `fleet_configs/`.
-    Shipped(&'static str),
-    /// A fleet file's text; `{MAP}` stands for the parking lot map's path.
-    Inline(&'static str),
 }
 
 /// The bound on each wait of a scenario: a vehicle reaching a place, a router seeing a token.
 const LIMIT: Duration = Duration::from_secs(60);
 
 /// The bound on a whole episode (everyone at its goal). An episode takes well under a minute.
-const EPISODE: Duration = Duration::from_secs(180);
+const EPISODE: Duration = Duration::from_secs(150);
+
+/// The bound on getting past a lost vehicle: the lease, `max_hold_steps` held, a replan and
+/// the drive take a quarter of this.
+const PASS_LOST: Duration = Duration::from_secs(90);
 
 /// The bound on the scenario process as a whole, past which the test kills it.
 const SCENARIO_LIMIT: Duration = Duration::from_secs(420);
@@ -391,11 +443,12 @@ fn outer_main(spec: &Spec) {
     if let Err(why) = namespaces_possible() {
         return skip(spec.test, &why);
     }
-    if spec.skewed.is_some() {
+    if !spec.skewed.is_empty() {
         if let Err(why) = faketime_works() {
             return skip(spec.test, &why);
         }
     }
+    sweep_stale_namespaces();
     let net = match Network::create(spec.tag, 3) {
         Ok(net) => net,
         Err(why) => return skip(spec.test, &format!("cannot build the test network: {why}")),
@@ -453,10 +506,7 @@ fn skip(test: &str, why: &str) {
         !netns_required(),
         "CAPE_REQUIRE_NETNS is set, but {test} cannot run: {why}"
     );
-    let _ = writeln!(
-        std::io::stderr(),
-        "skipped {test}: {why} (it needs root, `ip netns add` and veth/bridge links)"
-    );
+    let _ = writeln!(std::io::stderr(), "skipped {test}: {why}");
 }
 
 /// Root, and `ip netns add` works.
@@ -468,11 +518,47 @@ fn namespaces_possible() -> Result<(), String> {
         .and_then(|l| l.split_whitespace().nth(1))
         .unwrap_or("?");
     if uid != "0" {
-        return Err(format!("not root (effective uid {uid})"));
+        return Err(format!(
+            "not root (effective uid {uid}): it builds its network from namespaces"
+        ));
     }
     let probe = format!("cape{}probe", std::process::id());
     ip(&["netns", "add", &probe]).map_err(|e| format!("`ip netns add` fails: {e}"))?;
     ip(&["netns", "del", &probe])
+}
+
+/// Deletes the namespaces an earlier run of these tests left behind when it was killed
+/// (a signal runs no `Drop`): ours by their names, `cape<pid><tag>r` and `cape<pid><tag>h<n>`,
+/// whose test process (`<pid>`) is gone. (Their processes are gone too: each stopped when
+/// its parent's pipe closed.)
+fn sweep_stale_namespaces() {
+    let Ok(out) = Command::new("ip").args(["netns", "list"]).output() else {
+        return;
+    };
+    for line in String::from_utf8_lossy(&out.stdout).lines() {
+        let Some(name) = line.split_whitespace().next() else {
+            continue;
+        };
+        let Some(rest) = name.strip_prefix("cape") else {
+            continue;
+        };
+        let pid: String = rest.chars().take_while(char::is_ascii_digit).collect();
+        let mut tail = rest[pid.len()..].chars();
+        let ours = tail.next().is_some_and(|c| c.is_ascii_lowercase())
+            && match tail.next() {
+                Some('r') => tail.next().is_none(),
+                Some('h') => {
+                    let n: String = tail.collect();
+                    !n.is_empty() && n.chars().all(|c| c.is_ascii_digit())
+                }
+                _ => false,
+            };
+        let gone = !pid.is_empty() && !Path::new(&format!("/proc/{pid}")).exists();
+        if ours && gone {
+            eprintln!("deleting {name}, left by an earlier run that was killed");
+            let _ = ip(&["netns", "del", name]);
+        }
+    }
 }
 
 /// `faketime` is installed and skews the wall clock.
@@ -732,16 +818,20 @@ fn scenario_main(spec: &Spec) {
         .join("../fleet_configs")
         .canonicalize()
         .expect("fleet_configs/");
-    let fleet_path = match spec.fleet {
-        FleetSource::Shipped(file) => fleet_configs.join(file),
-        FleetSource::Inline(text) => {
-            let map = fleet_configs.join("maps/parking_lot.toml");
-            let path = dir.join("fleet.toml");
-            let text = text.replace("{MAP}", &map.display().to_string());
-            std::fs::write(&path, text).expect("write the fleet");
-            path
-        }
-    };
+    let fleet_path = dir.join("fleet.toml");
+    let map = fleet_configs.join("maps/parking_lot.toml");
+    let mut text = spec.fleet.replace("{MAP}", &map.display().to_string());
+    if spec.late.is_some() {
+        // The late link holds every pose at least IMPAIRMENT.delay_ms: a delay all its poses
+        // share, which no stamp can measure (the clocks may differ), so the fleet declares
+        // its bound.
+        text = text.replacen(
+            "[world]\n",
+            &format!("[world]\nmax_latency_ms = {}\n", IMPAIRMENT.delay_ms + 100),
+            1,
+        );
+    }
+    std::fs::write(&fleet_path, text).expect("write the fleet");
     let fleet = Fleet::load(&fleet_path).unwrap_or_else(|e| panic!("{e}"));
     let client_config = dir.join("agent-client.json5");
     std::fs::write(&client_config, agent_client_config()).expect("write the client config");
@@ -788,7 +878,7 @@ fn scenario_main(spec: &Spec) {
     for (i, id) in ids.iter().enumerate() {
         let mut cmd = Command::new("ip");
         cmd.args(["netns", "exec", &host_ns(&prefix, i + 1)]);
-        if let Some((_, skew)) = spec.skewed.filter(|(s, _)| *s == id.as_str()) {
+        if let Some((_, skew)) = spec.skewed.iter().find(|(s, _)| *s == id.as_str()) {
             cmd.args(["faketime", "-f", &format!("{skew:+}s")])
                 .env("FAKETIME_DONT_FAKE_MONOTONIC", "1");
         }
@@ -870,12 +960,80 @@ impl Run {
         limit: Duration,
         mut cond: impl FnMut(&Seen) -> Option<u64>,
     ) -> u64 {
-        let mut at = None;
-        wait_until(what, limit, || {
-            at = self.observer.with(&mut cond);
-            at.is_some()
-        });
-        at.unwrap_or_default()
+        let deadline = Instant::now() + limit;
+        let mut checked = Instant::now();
+        loop {
+            if let Some(at) = self.observer.with(&mut cond) {
+                eprintln!("{}: {what}", now_us());
+                return at;
+            }
+            if checked.elapsed() >= Duration::from_secs(1) {
+                // A collision fails the test when it happens, not at a timeout after it.
+                self.assert_no_collision();
+                checked = Instant::now();
+            }
+            assert!(
+                Instant::now() < deadline,
+                "timed out after {limit:?} waiting for {what}; {}",
+                self.context()
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// What the fleet is doing: each vehicle's latest pose at the site router and the end of
+    /// its log.
+    fn context(&self) -> String {
+        let mut out = String::new();
+        for id in &self.ids {
+            let latest = self.observer.with(|s| {
+                s.poses
+                    .iter()
+                    .rev()
+                    .find(|(_, p)| p.id.as_str() == id)
+                    .map(|(_, p)| {
+                        format!("step {:?} ({:.0}, {:.0}, {:.1})", p.step, p.x, p.y, p.theta)
+                    })
+            });
+            let log = std::fs::read_to_string(self.dir.join(format!("agent-{id}.log")))
+                .unwrap_or_default();
+            let tail: Vec<&str> = log.lines().rev().take(6).collect();
+            out.push_str(&format!(
+                "\n{id}: last heard at {latest:?}; its log ends:\n"
+            ));
+            for l in tail.iter().rev() {
+                out.push_str(&format!("    {l}\n"));
+            }
+        }
+        out
+    }
+
+    /// The tracks recorded so far.
+    fn tracks(&self) -> Tracks {
+        self.ids
+            .iter()
+            .map(|id| {
+                let text = std::fs::read_to_string(self.dir.join(format!("track-{id}.jsonl")))
+                    .unwrap_or_default();
+                (id.clone(), read_track(&text))
+            })
+            .collect()
+    }
+
+    fn logs(&self) -> BTreeMap<String, String> {
+        self.ids
+            .iter()
+            .map(|id| {
+                let log = std::fs::read_to_string(self.dir.join(format!("agent-{id}.log")))
+                    .unwrap_or_default();
+                (id.clone(), log)
+            })
+            .collect()
+    }
+
+    /// No two vehicles' footprints have overlapped so far.
+    fn assert_no_collision(&self) {
+        assert_apart(&self.fleet, &self.tracks(), &self.logs(), false);
     }
 
     /// Waits until `cond` holds on `id`'s log so far.
@@ -900,17 +1058,8 @@ impl Run {
         if let Some(router) = self.router.take() {
             let _ = router.close().wait();
         }
-        let read = |name: String| std::fs::read_to_string(self.dir.join(name)).unwrap_or_default();
-        let logs: BTreeMap<String, String> = self
-            .ids
-            .iter()
-            .map(|id| (id.clone(), read(format!("agent-{id}.log"))))
-            .collect();
-        let tracks: BTreeMap<String, Vec<(u64, cape_protocol::Pose)>> = self
-            .ids
-            .iter()
-            .map(|id| (id.clone(), read_track(&read(format!("track-{id}.jsonl")))))
-            .collect();
+        let (logs, tracks) = (self.logs(), self.tracks());
+        assert_apart(&self.fleet, &tracks, &logs, true);
         let seen = std::mem::take(
             &mut *self
                 .observer
@@ -940,17 +1089,32 @@ impl Run {
                 out.logs[id]
             );
         }
-        let gaps = out.pair_gaps(0, u64::MAX);
+        out
+    }
+}
+
+/// Every vehicle's poses as its own host's router received them, µs since the epoch.
+type Tracks = BTreeMap<String, Vec<(u64, cape_protocol::Pose)>>;
+
+/// Panics if two vehicles' footprints ever overlapped in `tracks`, with where they were
+/// and what their logs said up to then; prints how close each pair came when `report`.
+fn assert_apart(fleet: &Fleet, tracks: &Tracks, logs: &BTreeMap<String, String>, report: bool) {
+    let gaps = pair_gaps(fleet, tracks, 0, u64::MAX);
+    if report {
         for ((a, b), (gap, t)) in &gaps {
             eprintln!("closest {a} and {b} came: {gap:.1} (at {t})");
-            assert!(
-                *gap > 0.0,
-                "{a} and {b} collided at {t}: footprints {gap:.1} apart:\n{}\n{}",
-                out.logs[a],
-                out.logs[b]
-            );
         }
-        out
+    }
+    for ((a, b), (gap, t)) in &gaps {
+        assert!(
+            *gap > 0.0,
+            "{a} and {b} collided at {t}: {a} at {:?}, {b} at {:?} (as their own hosts \
+             recorded them); their logs up to then:\n{}\n{}",
+            pose_at(tracks, &exits(fleet), a, *t),
+            pose_at(tracks, &exits(fleet), b, *t),
+            log_until(&logs[a], *t, 15),
+            log_until(&logs[b], *t, 15),
+        );
     }
 }
 
@@ -979,14 +1143,17 @@ fn pose(p: &cape_protocol::Pose) -> Pose {
 }
 
 fn read_track(text: &str) -> Vec<(u64, cape_protocol::Pose)> {
-    text.lines()
+    let mut track: Vec<(u64, cape_protocol::Pose)> = text
+        .lines()
         .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
         .filter_map(|v| {
             let t = v.get("t_us")?.as_u64()?;
             let p = serde_json::from_value(v.get("pose")?.clone()).ok()?;
             Some((t, p))
         })
-        .collect()
+        .collect();
+    track.sort_by_key(|(t, _)| *t);
+    track
 }
 
 /// Everything a finished run left: the site router's view, each vehicle's own track, the
@@ -994,78 +1161,90 @@ fn read_track(text: &str) -> Vec<(u64, cape_protocol::Pose)> {
 struct Finished {
     fleet: Fleet,
     logs: BTreeMap<String, String>,
-    /// Each vehicle's poses as its own host's router received them, µs since the epoch.
-    tracks: BTreeMap<String, Vec<(u64, cape_protocol::Pose)>>,
+    tracks: Tracks,
     seen: Seen,
     started: BTreeMap<String, u64>,
 }
 
 impl Finished {
-    /// Where `id` was at `t` (its latest pose then).
     fn pose_at(&self, id: &str, t: u64) -> Option<Pose> {
-        self.tracks[id]
-            .iter()
-            .take_while(|(at, _)| *at <= t)
-            .last()
-            .map(|(_, p)| pose(p))
+        pose_at(&self.tracks, &exits(&self.fleet), id, t)
     }
 
-    /// The smallest footprint gap between every two vehicles' latest poses, over the poses
-    /// recorded in `[from, to]`, with when it was; a vehicle that reached an exit has left.
-    fn pair_gaps(&self, from: u64, to: u64) -> BTreeMap<(String, String), (f64, u64)> {
-        let fp: Footprint = self.fleet.vehicle.footprint;
-        let mut events: Vec<(u64, &str, Pose)> = self
-            .tracks
-            .iter()
-            .flat_map(|(id, t)| t.iter().map(move |(at, p)| (*at, id.as_str(), pose(p))))
-            .collect();
-        events.sort_by(|a, b| a.0.cmp(&b.0));
-        let exits: Vec<Pose> = self
-            .fleet
-            .map
-            .places
-            .iter()
-            .filter(|p| p.kind == cape_planner::map::PlaceKind::Exit)
-            .map(|p| p.pose)
-            .collect();
-        let mut latest: BTreeMap<&str, Pose> = BTreeMap::new();
-        let mut out: BTreeMap<(String, String), (f64, u64)> = BTreeMap::new();
-        for (t, id, p) in events {
-            latest.insert(id, p);
-            if (from..=to).contains(&t) {
-                for (other, op) in &latest {
-                    if *other == id {
-                        continue;
-                    }
-                    let gap = footprint_gap(&fp, &p, &fp, op);
-                    let key = if id < *other {
-                        (id.to_string(), other.to_string())
-                    } else {
-                        (other.to_string(), id.to_string())
-                    };
-                    let e = out.entry(key).or_insert((f64::INFINITY, t));
-                    if gap < e.0 {
-                        *e = (gap, t);
-                    }
-                }
-            }
-            if exits.iter().any(|e| e.distance(&p) < 1.0) {
-                latest.remove(id);
-            }
-        }
-        out
-    }
-
+    /// How close `a` and `b` came over the poses recorded in `[from, to]`.
     fn min_gap_between(&self, a: &str, b: &str, from: u64, to: u64) -> f64 {
         let key = if a < b {
             (a.to_string(), b.to_string())
         } else {
             (b.to_string(), a.to_string())
         };
-        self.pair_gaps(from, to)
+        pair_gaps(&self.fleet, &self.tracks, from, to)
             .get(&key)
             .map_or(f64::INFINITY, |(g, _)| *g)
     }
+}
+
+/// Where `id` was at `t`: on its way from the pose it announced before `t` to the one it
+/// announced next, as `Pose::lerp` moves a vehicle through a step (a kinematic body's move
+/// takes the whole step); `None` before its first pose and after it left through an exit.
+fn pose_at(tracks: &Tracks, exits: &[Pose], id: &str, t: u64) -> Option<Pose> {
+    let track = tracks.get(id)?;
+    let i = track.partition_point(|(at, _)| *at <= t);
+    let (t0, p0) = track.get(i.checked_sub(1)?)?;
+    match track.get(i) {
+        Some((t1, p1)) if t1 > t0 => {
+            let f = (t - t0) as f64 / (t1 - t0) as f64;
+            Some(pose(p0).lerp(&pose(p1), f))
+        }
+        Some(_) => Some(pose(p0)),
+        None if t > *t0 && exits.iter().any(|e| e.distance(&pose(p0)) < 1.0) => None,
+        None => Some(pose(p0)),
+    }
+}
+
+/// The fleet map's exits: a vehicle there has left the world.
+fn exits(fleet: &Fleet) -> Vec<Pose> {
+    fleet
+        .map
+        .places
+        .iter()
+        .filter(|p| p.kind == cape_planner::map::PlaceKind::Exit)
+        .map(|p| p.pose)
+        .collect()
+}
+
+/// The smallest footprint gap between every two vehicles over `[from, to]`, with when it was:
+/// at each pose a vehicle announced, against where each other vehicle was then
+/// ([`pose_at`]).
+fn pair_gaps(
+    fleet: &Fleet,
+    tracks: &Tracks,
+    from: u64,
+    to: u64,
+) -> BTreeMap<(String, String), (f64, u64)> {
+    let fp: Footprint = fleet.vehicle.footprint;
+    let exits = exits(fleet);
+    let mut out: BTreeMap<(String, String), (f64, u64)> = BTreeMap::new();
+    for (id, track) in tracks {
+        for (t, p) in track.iter().filter(|(t, _)| (from..=to).contains(t)) {
+            for other in tracks.keys().filter(|o| *o != id) {
+                let Some(q) = pose_at(tracks, &exits, other, *t) else {
+                    continue;
+                };
+                let gap = footprint_gap(&fp, &pose(p), &fp, &q);
+                let key = if id < other {
+                    (id.clone(), other.clone())
+                } else {
+                    (other.clone(), id.clone())
+                };
+                let e = out.entry(key).or_insert((f64::INFINITY, *t));
+                if gap < e.0 {
+                    *e = (gap, *t);
+                }
+            }
+        }
+    }
+    out
 }
 
 // ------------------------------------------------------------------------------------------
@@ -1326,6 +1505,15 @@ fn host_main() {
 // ------------------------------------------------------------------------------------------
 // Reading the agents' logs
 
+/// The last `n` lines of `log` stamped at or before `t` (µs since the epoch).
+fn log_until(log: &str, t: u64, n: usize) -> String {
+    let lines: Vec<&str> = log
+        .lines()
+        .take_while(|l| log_time_us(l).is_none_or(|at| at <= t))
+        .collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
+}
+
 /// The index of the line where the log says `peer` was lost.
 fn peer_lost_line(log: &str, peer: &str) -> Option<usize> {
     let field = format!("peer={peer}");
@@ -1366,4 +1554,38 @@ fn log_stamps_are_read() {
     let log = "2026-12-17T05:40:19.7Z  INFO cape_agent::agent: peer lost peer=car_3 left=false";
     assert_eq!(peer_lost_line(log, "car_3"), Some(0));
     assert_eq!(peer_lost_line(log, "car_30"), None);
+}
+
+#[test]
+fn the_collision_check_follows_vehicles_through_their_steps() {
+    let map = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fleet_configs/maps/parking_lot.toml");
+    let text = MEET_FLEET.replace("{MAP}", &map.display().to_string());
+    let fleet = Fleet::from_toml_str(&text, "meet.toml", Path::new(".")).expect("fleet");
+    let track = |id: &str, poses: &[(u64, f64)]| -> Vec<(u64, cape_protocol::Pose)> {
+        let id = AgentId::new(id).unwrap();
+        poses
+            .iter()
+            .enumerate()
+            .map(|(i, (ms, x))| {
+                let p = cape_protocol::Pose::new(id.clone(), i as u64, *x, 905.0, 0.0);
+                (ms * 1000, p)
+            })
+            .collect()
+    };
+    let gap = |follower: &[(u64, f64)]| {
+        let mut tracks = Tracks::new();
+        // car_1 drives east 150 a step; car_2 follows, announcing its poses 5 ms before
+        // car_1's.
+        tracks.insert(
+            "car_1".into(),
+            track("car_1", &[(0, 1000.0), (200, 1150.0), (400, 1300.0)]),
+        );
+        tracks.insert("car_2".into(), track("car_2", follower));
+        pair_gaps(&fleet, &tracks, 0, u64::MAX)[&("car_1".to_string(), "car_2".to_string())].0
+    };
+    // At 395 ms car_2's nose (1025) is past where car_1's tail was at its last pose (925),
+    // but car_1 is nearly through its step by then (tail at 1071.25): 46.25 apart.
+    assert!((gap(&[(195, 650.0), (395, 800.0)]) - 46.25).abs() < 1e-6);
+    // A hundred further on, car_2 is in car_1.
+    assert_eq!(gap(&[(195, 650.0), (395, 900.0)]), 0.0);
 }

@@ -235,3 +235,40 @@ fn token_usage_is_zero_and_hostile_text_is_survived() {
     assert_eq!(p, "select_path(0, \"car_1\")\n");
     assert_eq!(backend.usage().total(), 0);
 }
+
+/// A car whose plan ends where it stands, short of its goal (the planner found no way
+/// through yet), does not claim to go first: it waits for those in its way, so the right of
+/// way goes to one that can use it.
+#[test]
+fn a_car_with_no_way_through_waits_instead_of_going_first() {
+    let map = parking_lot();
+    let v = VehicleParams::default();
+    let world = World::new(&map, v);
+    let cm = CostMap::new(&map, &v);
+    // Head-on in the north aisle: car_1 eastbound to spot 4, car_2 westbound to spot 1.
+    let cars = [
+        Car {
+            id: "car_1",
+            goal: "4",
+            history: polyline(&[(900.0, 905.0), (1500.0, 905.0)], v.max_step),
+        },
+        Car {
+            id: "car_2",
+            goal: "1",
+            history: polyline(&[(3100.0, 905.0), (2500.0, 905.0)], v.max_step),
+        },
+    ];
+    let backend = OfflineBackend::new();
+    let say = |my_path: Vec<Pose>| {
+        let ctx = UtteranceContext {
+            situation: situation(&world, &cars, 0, &[]),
+            my_path: Some(my_path),
+        };
+        backend.utterance(&ctx).expect("utterance")
+    };
+    let going = say(route(&cm, &world, &cars[0]));
+    assert!(going.contains("I will go first"), "{going}");
+    let here = *cars[0].history.last().expect("pose");
+    let stuck = say(vec![here]);
+    assert!(stuck.contains("I will wait for car_2 to pass"), "{stuck}");
+}

@@ -165,7 +165,10 @@ impl World {
     }
 
     /// This world plus other vehicles (this world's footprint) standing still at `poses`:
-    /// every check then also keeps the footprint at least `separation` away from theirs.
+    /// every check then also keeps the footprint at least `separation` away from theirs, plus
+    /// [`SEPARATION_TOLERANCE`], so that a path planned around them also passes the runtime
+    /// guard, whose swept bound ([`step_separation`]) may read that much low: a path hugging
+    /// exactly `separation` would be held there for good.
     /// In a [`Nearest::Obstacle`] the vehicle `j` of `poses` has index
     /// `map.obstacles.len() + j` (after any extra obstacles this world already had).
     /// Non-finite poses are skipped.
@@ -176,7 +179,7 @@ impl World {
             .filter(|p| p.is_finite())
             .map(|p| fp.corners(p).to_vec())
             .collect();
-        self.with_extra_obstacles(&polygons, self.vehicle.separation)
+        self.with_extra_obstacles(&polygons, self.vehicle.separation + SEPARATION_TOLERANCE)
     }
 
     /// This world plus extra obstacles (simple polygons, map frame) that the footprint must
@@ -1618,7 +1621,8 @@ mod tests {
         assert!(wv.step_is_safe(&me, &me));
         let shapes: Vec<_> = wv.obstacle_shapes().collect();
         assert_eq!(shapes.len(), 1);
-        assert!((shapes[0].1 - 60.0).abs() < 1e-9);
+        // Kept separation plus the guard's tolerance: 60.5 reads as at least 60 to it.
+        assert!((shapes[0].1 - (60.0 + SEPARATION_TOLERANCE)).abs() < 1e-9);
     }
 
     #[test]

@@ -11,6 +11,7 @@
 //! step_hz = 5                       # default 5
 //! max_hold_steps = 10               # default 10
 //! max_pose_age_ms = 1000            # default 1000: an older peer pose is not trusted
+//! max_latency_ms = 0                # default 0: assumed bound on a pose's time in transit
 //! seed = 0                          # default 0
 //! [vehicle]
 //! footprint = [450, 200]
@@ -78,6 +79,11 @@ pub struct WorldParams {
     /// came) is not trusted as where the peer is: the runtime guard keeps clear of every
     /// place the peer could have reached since. Default 1000.
     pub max_pose_age_ms: u64,
+    /// Live mode: an assumed bound on how long a pose spends in transit, ms, added to the
+    /// age of every peer pose. Stamps measure only how much later than the quickest a pose
+    /// came (clocks may differ), not the delay all poses share; this is that delay's bound.
+    /// Default 0 (a LAN); set it for a link known to be slow.
+    pub max_latency_ms: u64,
     /// Seed for everything random in an episode. Default 0.
     pub seed: u64,
 }
@@ -92,6 +98,7 @@ impl Default for WorldParams {
             step_hz: 5.0,
             max_hold_steps: 10,
             max_pose_age_ms: 1000,
+            max_latency_ms: 0,
             seed: 0,
         }
     }
@@ -600,6 +607,8 @@ struct RawWorld {
     #[serde(default)]
     max_pose_age_ms: Option<Spanned<u64>>,
     #[serde(default)]
+    max_latency_ms: Option<Spanned<u64>>,
+    #[serde(default)]
     seed: Option<Spanned<u64>>,
 }
 
@@ -869,6 +878,10 @@ fn validate_world(src: &Source<'_>, w: &RawWorld) -> Result<WorldParams, FleetEr
         step_hz,
         max_hold_steps,
         max_pose_age_ms,
+        max_latency_ms: w
+            .max_latency_ms
+            .as_ref()
+            .map_or(d.max_latency_ms, |s| *s.get_ref()),
         seed: w.seed.as_ref().map_or(d.seed, |s| *s.get_ref()),
     })
 }
@@ -1162,7 +1175,7 @@ goal = "8"
     fn world_values_and_overrides() {
         let f = load(
             "fleet = \"x-1\"\nmap = \"maps/parking_lot.toml\"\n[world]\nmax_steps = 9\ntrigger_radius = 500.5\n\
-             cooldown_steps = 0\nstep_hz = 10\nmax_hold_steps = 4\nmax_pose_age_ms = 400\nseed = 77\n\
+             cooldown_steps = 0\nstep_hz = 10\nmax_hold_steps = 4\nmax_pose_age_ms = 400\nmax_latency_ms = 250\nseed = 77\n\
              [vehicle]\nfootprint = [400, 180]\nmax_step = 100\nsafety_margin = 0\nseparation = 10\n\
              [language]\nbackend = \"openai\"\ngoal = \"offline\"\n\
              [language.openai]\nbase_url = \"http://127.0.0.1:11434/v1\"\nmodel = \"qwen2.5vl:7b\"\nimages = false\n",
@@ -1177,6 +1190,7 @@ goal = "8"
                 step_hz: 10.0,
                 max_hold_steps: 4,
                 max_pose_age_ms: 400,
+                max_latency_ms: 250,
                 seed: 77
             }
         );

@@ -50,6 +50,7 @@ fn classify(rel: &Path) -> Option<Kind> {
         (["scenes"], "json") => Some(Kind::Scene),
         (["suites"], "toml") => Some(Kind::Suite),
         (["zenoh"], "json5") => Some(Kind::Skip("Zenoh config, checked by cape-agent")),
+        (["systemd"], "service" | "env") => Some(Kind::Skip("systemd unit, checked by cape-agent")),
         _ => None,
     }
 }

@@ -332,6 +332,15 @@ impl LanguageBackend for OfflineBackend {
             }
             _ => vec![s.my_pose.point()],
         };
+        // A plan that ends where I stand, short of my goal, is the planner saying there is
+        // no way through yet: I cannot go first, so I must not claim to (the others would
+        // wait for a vehicle that is not going anywhere): I wait for those in my way.
+        let stuck = ctx.my_path.as_ref().is_some_and(|p| {
+            p.len() <= 1
+                && s.my_goal
+                    .as_ref()
+                    .is_some_and(|g| g.pose.distance(&s.my_pose) >= 1.0)
+        });
         // Who has said what so far, and who is in my way.
         let members = members(s);
         let cues = Self::member_cues(s);
@@ -359,6 +368,7 @@ impl LanguageBackend for OfflineBackend {
                 .is_some_and(|p| instruction::stands_in_the_way(&my_route, &p.point(), threshold));
             let going = r.len() > 1;
             let before = match (theirs_blocked, mine_blocked) {
+                _ if stuck => true,
                 (true, false) if going => false,
                 (false, true) if going => true,
                 _ => rank < my_rank,
