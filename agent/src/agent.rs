@@ -1222,8 +1222,12 @@ impl Vehicle {
                         // Live: since it arrived, plus how late it came (its stamps
                         // against the quickest seen; the clocks' offset cancels), plus the
                         // transit delay every pose may share (a bound: nothing measures it).
+                        // In lockstep a pose without a step (a foreign node's) counts from
+                        // its arrival only: its stamps need not follow any clock.
                         _ => Age::live(
-                            now.saturating_sub(p.received_ms) + p.lateness_ms + max_latency_ms,
+                            now.saturating_sub(p.received_ms)
+                                + if lockstep { 0 } else { p.lateness_ms }
+                                + max_latency_ms,
                             step_ms,
                             max_pose_age_ms,
                         ),
