@@ -8,20 +8,24 @@
 mod fuzz_wire;
 
 use std::path::PathBuf;
+use std::sync::OnceLock;
 
 use cape_protocol::{encode, AgentId, Command, Motion, Pose, SessionMsg, SessionOpen};
 use fuzz_wire::{check, split};
 use proptest::prelude::*;
 
-/// The committed corpus of the `wire_decode` target, in file-name order.
-fn corpus() -> Vec<Vec<u8>> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fuzz/corpus/wire_decode");
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-        .map(|e| e.unwrap().path())
-        .collect();
-    files.sort();
-    files.iter().map(|f| std::fs::read(f).unwrap()).collect()
+/// The committed corpus of the `wire_decode` target, in file-name order (read once).
+fn corpus() -> &'static [Vec<u8>] {
+    static CORPUS: OnceLock<Vec<Vec<u8>>> = OnceLock::new();
+    CORPUS.get_or_init(|| {
+        let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fuzz/corpus/wire_decode");
+        let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+            .map(|e| e.unwrap().path())
+            .collect();
+        files.sort();
+        files.iter().map(|f| std::fs::read(f).unwrap()).collect()
+    })
 }
 
 /// `payload`, arriving on the key of `key`.
@@ -47,10 +51,9 @@ fn the_key_id_follows_the_last_nul() {
     assert_eq!(split(b"a\0b\0"), (&b"a\0b"[..], Some(String::new())));
     // A golden pose decodes as a pose (and, being a pose, as nothing else), on its key and
     // off it alike: the check compares the two.
-    let pose = std::fs::read(
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/golden/pose.json"),
-    )
-    .unwrap();
+    let pose =
+        std::fs::read(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/golden/pose.json"))
+            .unwrap();
     assert_eq!(check(&pose), 1);
     assert_eq!(check(&on_key(&pose, "car_1")), 1);
     assert_eq!(check(&on_key(&pose, "car_2")), 1);
@@ -75,7 +78,7 @@ proptest! {
         cut in any::<prop::sample::Index>(),
     ) {
         let corpus = corpus();
-        let mut bytes = pick.get(&corpus).clone();
+        let mut bytes = pick.get(corpus).clone();
         for (i, b) in edits {
             if !bytes.is_empty() {
                 let i = i.index(bytes.len());
