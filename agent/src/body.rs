@@ -361,6 +361,38 @@ impl KinematicBody {
     }
 }
 
+/// Puts one vehicle's [`cape_protocol::Command`]s on its command key, numbered by its own
+/// sequence counter: what the simulator body and the robot body share.
+struct CommandSender {
+    publisher: zenoh::pubsub::Publisher<'static>,
+    id: cape_protocol::AgentId,
+    seq: cape_protocol::SeqCounter,
+}
+
+impl CommandSender {
+    fn new(id: cape_protocol::AgentId, publisher: zenoh::pubsub::Publisher<'static>) -> Self {
+        CommandSender {
+            publisher,
+            id,
+            seq: cape_protocol::SeqCounter::starting_at(0),
+        }
+    }
+
+    async fn send(&mut self, step: u64, motion: &Motion) -> Result<(), BodyError> {
+        let cmd = cape_protocol::Command {
+            v: cape_protocol::PROTOCOL_VERSION,
+            id: self.id.clone(),
+            seq: self.seq.next_seq(),
+            step,
+            motion: motion.clone(),
+        };
+        self.publisher
+            .put(cape_protocol::encode(&cmd))
+            .await
+            .map_err(|e| BodyError::Send(e.to_string()))
+    }
+}
+
 /// A robot's latest reported pose and when it arrived.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RobotFix {
@@ -381,9 +413,7 @@ pub struct RobotFix {
 /// stop coming).
 pub struct RobotBody {
     fixes: watch::Receiver<Option<RobotFix>>,
-    publisher: zenoh::pubsub::Publisher<'static>,
-    id: cape_protocol::AgentId,
-    seq: cape_protocol::SeqCounter,
+    commands: CommandSender,
     interval: tokio::time::Interval,
     step: u64,
     max_pose_age: Duration,
@@ -406,9 +436,7 @@ impl RobotBody {
         interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         RobotBody {
             fixes,
-            publisher,
-            id,
-            seq: cape_protocol::SeqCounter::starting_at(0),
+            commands: CommandSender::new(id, publisher),
             interval,
             step: 0,
             max_pose_age,
@@ -421,23 +449,9 @@ impl RobotBody {
         let hold = Motion::Hold {
             reason: Some("agent stopping".to_string()),
         };
-        if let Err(e) = self.send(step, &hold).await {
-            tracing::warn!(id = %self.id, error = %e, "could not tell the robot to hold");
+        if let Err(e) = self.commands.send(step, &hold).await {
+            tracing::warn!(id = %self.commands.id, error = %e, "could not tell the robot to hold");
         }
-    }
-
-    async fn send(&mut self, step: u64, motion: &Motion) -> Result<(), BodyError> {
-        let cmd = cape_protocol::Command {
-            v: cape_protocol::PROTOCOL_VERSION,
-            id: self.id.clone(),
-            seq: self.seq.next_seq(),
-            step,
-            motion: motion.clone(),
-        };
-        self.publisher
-            .put(cape_protocol::encode(&cmd))
-            .await
-            .map_err(|e| BodyError::Send(e.to_string()))
     }
 }
 
@@ -449,7 +463,7 @@ impl Body for RobotBody {
             let why = match fix {
                 Some(f) if f.received.elapsed() <= self.max_pose_age => {
                     if !self.fresh {
-                        tracing::info!(id = %self.id, "robot pose fresh again: stepping");
+                        tracing::info!(id = %self.commands.id, "robot pose fresh again: stepping");
                     }
                     self.fresh = true;
                     self.step += 1;
@@ -468,16 +482,16 @@ impl Body for RobotBody {
                 None => "no robot pose yet".to_string(),
             };
             if self.fresh {
-                tracing::warn!(id = %self.id, reason = %why, "robot body: holding");
+                tracing::warn!(id = %self.commands.id, reason = %why, "robot body: holding");
             }
             self.fresh = false;
             let hold = Motion::Hold { reason: Some(why) };
-            self.send(self.step, &hold).await?;
+            self.commands.send(self.step, &hold).await?;
         }
     }
 
     async fn command(&mut self, step: u64, motion: &Motion) -> Result<(), BodyError> {
-        self.send(step, motion).await
+        self.commands.send(step, motion).await
     }
 }
 
@@ -494,9 +508,7 @@ pub enum SimInput {
 /// [`cape_protocol::Command`] on `sim/<id>/cmd`.
 pub struct SimBody {
     inputs: mpsc::Receiver<SimInput>,
-    publisher: zenoh::pubsub::Publisher<'static>,
-    id: cape_protocol::AgentId,
-    seq: cape_protocol::SeqCounter,
+    commands: CommandSender,
     state: Option<cape_protocol::VehicleState>,
     last_tick: Option<u64>,
 }
@@ -511,9 +523,7 @@ impl SimBody {
     ) -> Self {
         SimBody {
             inputs,
-            publisher,
-            id,
-            seq: cape_protocol::SeqCounter::starting_at(0),
+            commands: CommandSender::new(id, publisher),
             state: None,
             last_tick: None,
         }
@@ -546,17 +556,7 @@ impl Body for SimBody {
     }
 
     async fn command(&mut self, step: u64, motion: &Motion) -> Result<(), BodyError> {
-        let cmd = cape_protocol::Command {
-            v: cape_protocol::PROTOCOL_VERSION,
-            id: self.id.clone(),
-            seq: self.seq.next_seq(),
-            step,
-            motion: motion.clone(),
-        };
-        self.publisher
-            .put(cape_protocol::encode(&cmd))
-            .await
-            .map_err(|e| BodyError::Send(e.to_string()))
+        self.commands.send(step, motion).await
     }
 }
 

@@ -723,6 +723,21 @@ fn bad_number(at: Location, expected: &'static str, value: impl fmt::Display) ->
     }
 }
 
+/// An optional count key with a default that must be at least 1.
+fn at_least_one<T: Copy + PartialOrd + From<u8> + fmt::Display>(
+    src: &Source<'_>,
+    value: &Option<Spanned<T>>,
+    key: &'static str,
+    default: T,
+    expected: &'static str,
+) -> Result<T, FleetError> {
+    match value {
+        None => Ok(default),
+        Some(s) if *s.get_ref() >= T::from(1) => Ok(*s.get_ref()),
+        Some(s) => Err(bad_number(top(src, s.span(), key), expected, s.get_ref())),
+    }
+}
+
 /// An optional float key with a default and a range check.
 fn float_in(
     src: &Source<'_>,
@@ -846,28 +861,20 @@ fn validate_world(src: &Source<'_>, w: &RawWorld) -> Result<WorldParams, FleetEr
         |v| v > 0.0 && v <= 1000.0,
         "a rate in (0, 1000] steps per second",
     )?;
-    let max_hold_steps = match &w.max_hold_steps {
-        None => d.max_hold_steps,
-        Some(s) if *s.get_ref() >= 1 => *s.get_ref(),
-        Some(s) => {
-            return Err(bad_number(
-                top(src, s.span(), "world.max_hold_steps"),
-                "at least 1 step",
-                s.get_ref(),
-            ))
-        }
-    };
-    let max_pose_age_ms = match &w.max_pose_age_ms {
-        None => d.max_pose_age_ms,
-        Some(s) if *s.get_ref() >= 1 => *s.get_ref(),
-        Some(s) => {
-            return Err(bad_number(
-                top(src, s.span(), "world.max_pose_age_ms"),
-                "at least 1 ms",
-                s.get_ref(),
-            ))
-        }
-    };
+    let max_hold_steps = at_least_one(
+        src,
+        &w.max_hold_steps,
+        "world.max_hold_steps",
+        d.max_hold_steps,
+        "at least 1 step",
+    )?;
+    let max_pose_age_ms = at_least_one(
+        src,
+        &w.max_pose_age_ms,
+        "world.max_pose_age_ms",
+        d.max_pose_age_ms,
+        "at least 1 ms",
+    )?;
     Ok(WorldParams {
         max_steps,
         trigger_radius,
