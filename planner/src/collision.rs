@@ -1220,11 +1220,10 @@ pub fn footprint_gap(fa: &Footprint, a: &Pose, fb: &Footprint, b: &Pose) -> f64 
 
 /// True when vehicles following the timelines `a` and `b` can never come within `threshold`
 /// of each other, whatever the timing (holds anywhere along either, any step paired with
-/// any): the axis-aligned boxes around each timeline's footprints at its waypoints are that
-/// far apart, less how far a turning footprint can bulge out of its box between two
-/// waypoints. A cheap whole-timeline test (linear in the timelines, no polygon) that settles
-/// pairs driving in different lanes before any of their steps is measured. Conservative:
-/// `false` whenever it cannot prove the distance (empty or non-finite timelines included).
+/// any): see [`TimelineBounds::apart`]. A cheap whole-timeline test (linear in the timelines,
+/// no polygon) that settles pairs driving in different lanes before any of their steps is
+/// measured. Conservative: `false` whenever it cannot prove the distance (empty or
+/// non-finite timelines included).
 pub fn timelines_apart(
     fa: &Footprint,
     a: &[Pose],
@@ -1232,43 +1231,63 @@ pub fn timelines_apart(
     b: &[Pose],
     threshold: f64,
 ) -> bool {
-    let (Some((amin, amax, bulge_a)), Some((bmin, bmax, bulge_b))) =
-        (timeline_box(fa, a), timeline_box(fb, b))
-    else {
-        return false;
-    };
-    let dx = (bmin.x - amax.x).max(amin.x - bmax.x).max(0.0);
-    let dy = (bmin.y - amax.y).max(amin.y - bmax.y).max(0.0);
-    // False for NaN.
-    dx.hypot(dy) - bulge_a - bulge_b >= threshold
+    match (TimelineBounds::of(fa, a), TimelineBounds::of(fb, b)) {
+        (Some(ba), Some(bb)) => ba.apart(&bb, threshold),
+        _ => false,
+    }
 }
 
 /// The axis-aligned box around a timeline's footprints at its waypoints, and the most any
-/// point of the footprint strays outside it between two waypoints. Between waypoints the
-/// centre moves linearly and the heading turns by Δ: a point `c(t) + R(θ₀ + tΔ)q` is within
-/// `2t(1-t)·|q|·|Δ| ≤ circumradius·|Δ|/2` of `(1-t)(c₀ + R₀q) + t(c₁ + R₁q)`, which is in
-/// the box (a convex combination of two footprint points at waypoints). `None` for an empty
-/// timeline.
-fn timeline_box(f: &Footprint, path: &[Pose]) -> Option<(Point, Point, f64)> {
-    let first = path.first()?;
-    let mut lo = first.point();
-    let mut hi = lo;
-    for p in path {
-        for c in f.corners(p) {
-            lo = Point::new(lo.x.min(c.x), lo.y.min(c.y));
-            hi = Point::new(hi.x.max(c.x), hi.y.max(c.y));
+/// point of the footprint strays outside it between two waypoints. It depends only on the
+/// poses and the order they come in, not on how long the vehicle stands at any of them, so a
+/// timeline with holds added has the bounds of the one without.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimelineBounds {
+    lo: Point,
+    hi: Point,
+    bulge: f64,
+}
+
+impl TimelineBounds {
+    /// The bounds of `path` for footprint `f`; `None` for an empty timeline. Between
+    /// waypoints the centre moves linearly and the heading turns by Δ: a point
+    /// `c(t) + R(θ₀ + tΔ)q` is within `2t(1-t)·|q|·|Δ| ≤ circumradius·|Δ|/2` of
+    /// `(1-t)(c₀ + R₀q) + t(c₁ + R₁q)`, which is in the box (a convex combination of two
+    /// footprint points at waypoints).
+    pub fn of(f: &Footprint, path: &[Pose]) -> Option<Self> {
+        let first = path.first()?;
+        let mut lo = first.point();
+        let mut hi = lo;
+        for p in path {
+            for c in f.corners(p) {
+                lo = Point::new(lo.x.min(c.x), lo.y.min(c.y));
+                hi = Point::new(hi.x.max(c.x), hi.y.max(c.y));
+            }
         }
+        let bulge = path
+            .windows(2)
+            .map(|w| {
+                0.5 * f.circumradius()
+                    * crate::geom::angle_diff_deg(w[1].theta, w[0].theta)
+                        .abs()
+                        .to_radians()
+            })
+            .fold(0.0, f64::max);
+        Some(Self { lo, hi, bulge })
     }
-    let bulge = path
-        .windows(2)
-        .map(|w| {
-            0.5 * f.circumradius()
-                * crate::geom::angle_diff_deg(w[1].theta, w[0].theta)
-                    .abs()
-                    .to_radians()
-        })
-        .fold(0.0, f64::max);
-    Some((lo, hi, bulge))
+
+    /// True when the two boxes are `threshold` apart, less how far each footprint can bulge
+    /// out of its box: vehicles on the two timelines then never come within `threshold`,
+    /// whatever the timing. `false` for NaN.
+    pub fn apart(&self, other: &Self, threshold: f64) -> bool {
+        let dx = (other.lo.x - self.hi.x)
+            .max(self.lo.x - other.hi.x)
+            .max(0.0);
+        let dy = (other.lo.y - self.hi.y)
+            .max(self.lo.y - other.hi.y)
+            .max(0.0);
+        dx.hypot(dy) - self.bulge - other.bulge >= threshold
+    }
 }
 
 /// Smallest distance between two points (the vehicles' centres) moving linearly over the

@@ -13,7 +13,7 @@
 //! Invariants: deterministic, no I/O, total.
 
 use super::instruction::GlobalPlan;
-use super::timeline::{encounter_leaving, ends_at_exit, hold};
+use super::timeline::{hold, StepGaps, Track};
 use super::utterance::Intent;
 use cape_planner::collision::World;
 use cape_planner::geom::{Path, Pose};
@@ -27,30 +27,34 @@ pub const MAX_HOLD: usize = 200;
 /// conflicting steps (the smallest among equals), at most until every passer's timeline has
 /// ended.
 pub fn hold_steps(waiter: &[Pose], passers: &[&[Pose]], world: &World) -> usize {
-    let v = world.vehicle();
+    hold_steps_measured(&mut StepGaps::new(world), waiter, passers)
+}
+
+/// [`hold_steps`] with the step gaps measured through `gaps`.
+pub(crate) fn hold_steps_measured(
+    gaps: &mut StepGaps<'_>,
+    waiter: &[Pose],
+    passers: &[&[Pose]],
+) -> usize {
     let cap = passers
         .iter()
         .map(|p| p.len())
         .max()
         .unwrap_or(0)
         .min(MAX_HOLD);
-    let fp = v.footprint;
-    let reach = 0.25 * fp.length;
-    let waiter_leaves = ends_at_exit(world.map(), waiter, reach);
-    let leaves: Vec<bool> = passers
-        .iter()
-        .map(|p| ends_at_exit(world.map(), p, reach))
-        .collect();
+    let waiter = gaps.track(waiter);
+    let passers: Vec<Track<'_>> = passers.iter().map(|p| gaps.track(p)).collect();
     let mut best = (usize::MAX, 0usize);
     for n in 0..=cap {
-        let tl = hold(waiter, n);
-        let conflicts: usize = passers
-            .iter()
-            .zip(&leaves)
-            .map(|(p, l)| {
-                encounter_leaving(&tl, waiter_leaves, &fp, p, *l, &fp, v.separation).conflict_steps
-            })
-            .sum();
+        let held = waiter.held(n);
+        // Counting stops as soon as this hold cannot beat the best one so far.
+        let mut conflicts = 0usize;
+        for p in &passers {
+            conflicts += gaps.encounter(&held, p, best.0 - conflicts).conflict_steps;
+            if conflicts >= best.0 {
+                break;
+            }
+        }
         if conflicts < best.0 {
             best = (conflicts, n);
         }
@@ -90,6 +94,17 @@ pub fn condition_predictions(
     predicted: &[(String, Path)],
     world: &World,
 ) -> Vec<(String, Path)> {
+    condition_predictions_measured(&mut StepGaps::new(world), plan, me, my_timeline, predicted)
+}
+
+/// [`condition_predictions`] with the step gaps measured through `gaps`.
+pub(crate) fn condition_predictions_measured(
+    gaps: &mut StepGaps<'_>,
+    plan: &GlobalPlan,
+    me: &str,
+    my_timeline: &[Pose],
+    predicted: &[(String, Path)],
+) -> Vec<(String, Path)> {
     let mut done: Vec<(String, Path)> = vec![];
     for m in &plan.order {
         let path = if m == me {
@@ -101,7 +116,7 @@ pub fn condition_predictions(
                     if passers.is_empty() {
                         p.clone()
                     } else {
-                        hold(p, hold_steps(p, &passers, world))
+                        hold(p, hold_steps_measured(gaps, p, &passers))
                     }
                 }
                 None => continue,

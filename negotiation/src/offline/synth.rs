@@ -26,9 +26,9 @@
 //! Invariants: deterministic, no I/O, total: no candidates, empty or non-finite paths and
 //! unknown peers give a program (at worst `select_path(0, …)`), never a panic.
 
-use super::condition::condition_predictions;
+use super::condition::condition_predictions_measured;
 use super::instruction::{GlobalPlan, InstructionCues};
-use super::timeline::{apply, encounter_leaving, ends_at_exit, waypoint_at, Encounter};
+use super::timeline::{apply, waypoint_at, Encounter, StepGaps, Track};
 use super::utterance::Side;
 use cape_planner::collision::World;
 use cape_planner::geom::{Path, Pose};
@@ -157,35 +157,39 @@ pub fn program_text(agent: &str, selected: usize, edits: &[Edit]) -> String {
     out
 }
 
-/// The summed encounter of my timeline with several peers' timelines.
-fn total(mine: &[Pose], peers: &[&Path], world: &World) -> Encounter {
-    let v = world.vehicle();
+/// The summed encounter of my timeline with several peers' timelines, the conflict count
+/// stopping once it reaches `limit` (see [`StepGaps::encounter`]).
+fn total(
+    gaps: &mut StepGaps<'_>,
+    mine: &Track<'_>,
+    peers: &[Track<'_>],
+    limit: usize,
+) -> Encounter {
     let mut t = Encounter {
         conflict_steps: 0,
         first: None,
         min_gap: f64::INFINITY,
     };
-    let reach = 0.25 * v.footprint.length;
-    let mine_leaves = ends_at_exit(world.map(), mine, reach);
     for p in peers {
-        let leaves = ends_at_exit(world.map(), p, reach);
-        let e = encounter_leaving(
-            mine,
-            mine_leaves,
-            &v.footprint,
-            p,
-            leaves,
-            &v.footprint,
-            v.separation,
-        );
+        let e = gaps.encounter(mine, p, limit - t.conflict_steps);
         t.conflict_steps += e.conflict_steps;
         t.min_gap = t.min_gap.min(e.min_gap);
         t.first = match (t.first, e.first) {
             (Some(a), Some(b)) => Some(a.min(b)),
             (a, b) => a.or(b),
         };
+        if t.conflict_steps >= limit {
+            break;
+        }
     }
     t
+}
+
+/// [`total`] of plain timelines, every conflict counted.
+fn total_of(gaps: &mut StepGaps<'_>, mine: &[Pose], peers: &[&Path]) -> Encounter {
+    let mine = gaps.track(mine);
+    let peers: Vec<Track<'_>> = peers.iter().map(|p| gaps.track(p)).collect();
+    total(gaps, &mine, &peers, usize::MAX)
 }
 
 /// A candidate worked out.
@@ -237,12 +241,15 @@ pub fn synthesize(
             add(id);
         }
     }
+    // One memo for every candidate: they share the peers' steps.
+    let mut gaps = StepGaps::new(world);
     let mut best: Option<Worked> = None;
     for (index, cand) in candidates.iter().enumerate() {
         if cand.is_empty() || !cand.iter().all(Pose::is_finite) {
             continue;
         }
         let w = work_candidate(
+            &mut gaps,
             me,
             index,
             cand,
@@ -250,7 +257,6 @@ pub fn synthesize(
             plan,
             &targets,
             &predicted,
-            world,
             params,
         );
         let key = |w: &Worked| {
@@ -291,7 +297,7 @@ pub fn synthesize(
         .predictions
         .iter()
         .filter_map(|(id, p)| {
-            let e = total(&w.timeline, &[p], world);
+            let e = total_of(&mut gaps, &w.timeline, &[p]);
             e.first.map(|step| Unresolved {
                 peer: id.clone(),
                 step,
@@ -326,6 +332,7 @@ pub fn synthesize(
 
 #[allow(clippy::too_many_arguments)]
 fn work_candidate(
+    gaps: &mut StepGaps<'_>,
     me: &str,
     index: usize,
     cand: &Path,
@@ -333,15 +340,14 @@ fn work_candidate(
     plan: Option<&GlobalPlan>,
     targets: &[String],
     predicted: &[(String, Path)],
-    world: &World,
     params: &SynthParams,
 ) -> Worked {
-    let v = *world.vehicle();
-    let conditioned = |timeline: &[Pose]| match plan {
-        Some(p) => condition_predictions(p, me, timeline, predicted, world),
+    let v = *gaps.world().vehicle();
+    let conditioned = |gaps: &mut StepGaps<'_>, timeline: &[Pose]| match plan {
+        Some(p) => condition_predictions_measured(gaps, p, me, timeline, predicted),
         None => predicted.to_vec(),
     };
-    let preds = conditioned(cand);
+    let preds = conditioned(gaps, cand);
     // The timelines of those I give way to: conditioned ones for those before me in the
     // plan (they do not depend on me), as predicted for the others.
     let before: &[String] = plan.map(|p| p.before(me)).unwrap_or(&[]);
@@ -361,13 +367,14 @@ fn work_candidate(
         .collect();
     let target_refs: Vec<&Path> = target_tls.iter().collect();
     let mut notes = vec![];
-    let waits = resolve_waits(cand, &target_refs, world, params);
+    let waits = resolve_waits(gaps, cand, &target_refs, params);
     let no_moves = BTreeMap::new();
     let (mut timeline, mut idx) = apply(cand, &waits, &no_moves, v.max_step);
     let mut moves = BTreeMap::new();
     if let Some(side) = instruction.lateral {
-        let preds_now = conditioned(&timeline);
+        let preds_now = conditioned(gaps, &timeline);
         match lateral(
+            gaps,
             cand,
             &waits,
             &timeline,
@@ -375,7 +382,6 @@ fn work_candidate(
             &preds_now,
             &target_refs,
             side,
-            world,
             params,
         ) {
             Some((m, tl, ix)) => {
@@ -391,9 +397,9 @@ fn work_candidate(
         }
     }
     let _ = idx;
-    let predictions = conditioned(&timeline);
+    let predictions = conditioned(gaps, &timeline);
     let all: Vec<&Path> = predictions.iter().map(|(_, p)| p).collect();
-    let conflicts = total(&timeline, &all, world).conflict_steps;
+    let conflicts = total_of(gaps, &timeline, &all).conflict_steps;
     Worked {
         index,
         waits,
@@ -407,12 +413,12 @@ fn work_candidate(
 
 /// Greedy waits against `targets` (see the module docs).
 fn resolve_waits(
+    gaps: &mut StepGaps<'_>,
     cand: &Path,
     targets: &[&Path],
-    world: &World,
     params: &SynthParams,
 ) -> BTreeMap<usize, usize> {
-    let v = world.vehicle();
+    let v = *gaps.world().vehicle();
     let mut waits: BTreeMap<usize, usize> = BTreeMap::new();
     if targets.is_empty() || cand.len() < 2 {
         return waits;
@@ -425,9 +431,12 @@ fn resolve_waits(
         .unwrap_or(0)
         .min(params.max_wait);
     let last = cand.len() - 1;
+    // Waits only re-time the candidate: every trial has its bounds and its end.
+    let base = gaps.track(cand);
+    let targets: Vec<Track<'_>> = targets.iter().map(|p| gaps.track(p)).collect();
     for _ in 0..params.max_wait_lines {
         let (tl, idx) = apply(cand, &waits, &no_moves, v.max_step);
-        let cur = total(&tl, targets, world);
+        let cur = total(gaps, &base.retimed(&tl), &targets, usize::MAX);
         let Some(first) = cur.first else { break };
         let o = waypoint_at(&idx, first.saturating_sub(1)).min(last.saturating_sub(1));
         let lo = o.saturating_sub(params.search_back);
@@ -448,7 +457,12 @@ fn resolve_waits(
                 let mut trial = waits.clone();
                 *trial.entry(s).or_insert(0) += t;
                 let (tl2, _) = apply(cand, &trial, &no_moves, v.max_step);
-                let c = total(&tl2, targets, world).conflict_steps;
+                // Counting stops where the trial can no longer be taken.
+                let limit = match best {
+                    Some((bc, _, _)) => cur.conflict_steps.min(bc + 1),
+                    None => cur.conflict_steps,
+                };
+                let c = total(gaps, &base.retimed(&tl2), &targets, limit).conflict_steps;
                 if c < cur.conflict_steps && best.is_none_or(|(bc, bt, _)| (c, t) < (bc, bt)) {
                     best = Some((c, t, s));
                 }
@@ -468,6 +482,7 @@ fn resolve_waits(
 /// Sideways moves of the waypoints near peers, if one of the offsets is safe and no worse.
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
 fn lateral(
+    gaps: &mut StepGaps<'_>,
     cand: &Path,
     waits: &BTreeMap<usize, usize>,
     timeline: &[Pose],
@@ -475,9 +490,9 @@ fn lateral(
     preds: &[(String, Path)],
     targets: &[&Path],
     side: Side,
-    world: &World,
     params: &SynthParams,
 ) -> Option<(BTreeMap<usize, (f64, f64)>, Path, Vec<usize>)> {
+    let world = gaps.world();
     let v = world.vehicle();
     let last = cand.len().checked_sub(1)?;
     let mut window: Vec<usize> = vec![];
@@ -496,8 +511,8 @@ fn lateral(
         return None;
     }
     let all: Vec<&Path> = preds.iter().map(|(_, p)| p).collect();
-    let before = total(timeline, &all, world);
-    let before_targets = total(timeline, targets, world).conflict_steps;
+    let before = total_of(gaps, timeline, &all);
+    let before_targets = total_of(gaps, timeline, targets).conflict_steps;
     for d in &params.lateral_offsets {
         if !(d.is_finite() && *d > 0.0) {
             continue;
@@ -513,10 +528,10 @@ fn lateral(
         if world.check_path(&tl).is_err() {
             continue;
         }
-        let after = total(&tl, &all, world);
+        let after = total_of(gaps, &tl, &all);
         if after.conflict_steps <= before.conflict_steps
             && after.min_gap >= before.min_gap
-            && total(&tl, targets, world).conflict_steps <= before_targets
+            && total_of(gaps, &tl, targets).conflict_steps <= before_targets
         {
             return Some((moves, tl, ix));
         }
