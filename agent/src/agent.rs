@@ -24,7 +24,7 @@ use cape_planner::fleet::Fleet;
 use cape_planner::geom::Pose;
 use cape_planner::map::PlaceKind;
 use cape_protocol::{
-    AgentId, Backends, Decision, FleetId, HeardUtterance, Motion, SeqCounter, SessionId,
+    AgentId, Backends, ClockSync, Decision, FleetId, HeardUtterance, Motion, SeqCounter, SessionId,
     VehicleStatus, PROTOCOL_VERSION,
 };
 use std::collections::VecDeque;
@@ -205,6 +205,10 @@ const POSE_BARRIER: Duration = Duration::from_millis(10_000);
 /// How often, waiting at the pose barrier, a vehicle announces its pose again.
 const REANNOUNCE: Duration = Duration::from_millis(50);
 
+/// Live: how often a vehicle pings its peers' clocks (each answers at once): the answers
+/// bound how old each peer's poses are, link by link ([`crate::peers::ClockBound`]).
+const CLOCK_PING: Duration = Duration::from_secs(1);
+
 /// A negotiation turn's deadline in lockstep, ms (live mode: the negotiator's default).
 const LOCKSTEP_TURN_MS: u64 = 5_000;
 
@@ -349,6 +353,8 @@ pub async fn run_agent(
         jobs: jobs_tx,
         pose_seq: SeqCounter::starting_at(0),
         log_seq: SeqCounter::starting_at(0),
+        clock_seq: SeqCounter::starting_at(0),
+        pinged_at: None,
         started: Instant::now(),
         seed,
         rounds: 0,
@@ -514,6 +520,9 @@ struct Vehicle {
     jobs: mpsc::UnboundedSender<JobDone>,
     pose_seq: SeqCounter,
     log_seq: SeqCounter,
+    clock_seq: SeqCounter,
+    /// Live: when this vehicle last pinged its peers' clocks.
+    pinged_at: Option<Instant>,
     started: Instant,
     seed: u64,
     rounds: u32,
@@ -549,10 +558,13 @@ impl Vehicle {
             tokio::select! {
                 biased;
                 () = &mut shutdown => break,
-                Some(ev) = inbound.recv() => {
-                    let actions = self.on_inbound(ev);
-                    self.run_actions(actions, link).await;
-                }
+                Some(ev) = inbound.recv() => match ev {
+                    Inbound::Clock(c) => self.on_clock(c, link).await,
+                    ev => {
+                        let actions = self.on_inbound(ev);
+                        self.run_actions(actions, link).await;
+                    }
+                },
                 Some(done) = jobs.recv() => {
                     let actions = self.on_job(done, link).await;
                     self.run_actions(actions, link).await;
@@ -568,6 +580,7 @@ impl Vehicle {
                     let actions = self.negotiator.tick(self.now());
                     self.run_actions(actions, link).await;
                     self.reannounce(link).await;
+                    self.ping_clocks(link).await;
                 }
             }
             self.try_act(&mut body, link).await?;
@@ -591,7 +604,12 @@ impl Vehicle {
             (true, Some(t)) => Some(at(t + REANNOUNCE)),
             _ => None,
         };
-        [self.negotiator.next_wakeup(), barrier, announce]
+        let ping = match (self.lockstep, self.pinged_at) {
+            (true, _) => None,
+            (false, Some(t)) => Some(at(t + CLOCK_PING)),
+            (false, None) => Some(Millis(0)),
+        };
+        [self.negotiator.next_wakeup(), barrier, announce, ping]
             .into_iter()
             .flatten()
             .min()
@@ -613,6 +631,52 @@ impl Vehicle {
             tracing::warn!(error = %e, "publishing the pose");
         }
         self.announced_at = Some(Instant::now());
+    }
+
+    /// Live: pings every peer's clock, once every [`CLOCK_PING`].
+    async fn ping_clocks(&mut self, link: &Link) {
+        let due = self.pinged_at.is_none_or(|t| t.elapsed() >= CLOCK_PING);
+        if self.lockstep || !due {
+            return;
+        }
+        self.pinged_at = Some(Instant::now());
+        let ping = ClockSync::ping(
+            self.id.clone(),
+            self.clock_seq.next_seq(),
+            self.now().0,
+            unix_ms(),
+        );
+        if let Err(e) = link.publish_clock(&ping).await {
+            tracing::warn!(error = %e, "publishing a clock ping");
+        }
+    }
+
+    /// Live: a peer's clock message. An answer to my ping bounds its poses' age; a ping is
+    /// answered at once, with my pose clock's reading (a stepped vehicle's ages are in
+    /// steps: it neither needs nor gives answers).
+    async fn on_clock(&mut self, c: ClockSync, link: &Link) {
+        if self.lockstep {
+            return;
+        }
+        let now = self.now().0;
+        match &c.echo {
+            Some(echo) => {
+                if !self
+                    .peers
+                    .on_clock_answer(&c.id, echo.ping_ms, c.stamp_ms, now)
+                {
+                    tracing::debug!(peer = %c.id, "clock answer not credible");
+                }
+            }
+            None => {
+                let answer =
+                    ClockSync::ping(self.id.clone(), self.clock_seq.next_seq(), now, unix_ms())
+                        .answering(c.id.clone(), c.ping_ms);
+                if let Err(e) = link.publish_clock(&answer).await {
+                    tracing::warn!(error = %e, "answering a clock ping");
+                }
+            }
+        }
     }
 
     fn on_inbound(&mut self, ev: Inbound) -> Vec<Action> {
@@ -669,6 +733,8 @@ impl Vehicle {
                 self.negotiator.on_session_message(&msg, now)
             }
             Inbound::Session(_) => vec![],
+            // Answered by the loop, which can publish (see `on_clock`).
+            Inbound::Clock(_) => vec![],
             Inbound::Say(instr) => {
                 tracing::info!(from = %instr.id, text = %instr.text, "instruction received");
                 self.heard_from_operator.push(Spoken {
@@ -1023,7 +1089,8 @@ impl Vehicle {
             s.pose.theta,
         )
         .at_step(s.step)
-        .stamped(unix_ms());
+        .stamped(unix_ms())
+        .parked_for_good(self.parked());
         if let Err(e) = link.publish_pose(&msg).await {
             tracing::warn!(error = %e, "publishing the pose");
         }
@@ -1158,6 +1225,10 @@ impl Vehicle {
         let hold = |reason: &str| Motion::Hold {
             reason: Some(reason.to_string()),
         };
+        if self.parked() {
+            // The promise the poses make: a parked vehicle never moves again.
+            return (hold("at goal"), false, false);
+        }
         if self.busy() {
             return (hold("negotiating"), false, false);
         }
@@ -1214,20 +1285,32 @@ impl Vehicle {
                 // alive): it cannot move, so it is where it announced. (A parked vehicle is
                 // still ticked and announces each step: it counts as standing, not as this.)
                 let standing = p.alive && lockstep && p.step.is_some_and(|ps| ps + 1 < my_step);
-                let age = if standing || (!p.alive && trust_lost) {
+                // Live, a peer parked for good is where it said, however late that came.
+                let parked = p.alive && !lockstep && p.parked;
+                let age = if standing || parked || (!p.alive && trust_lost) {
                     Age::Steps(1)
                 } else {
                     match (lockstep, p.step) {
                         (true, Some(ps)) => Age::Steps(my_step.saturating_sub(ps) + 1),
                         // Live: since it arrived, plus how late it came (its stamps
                         // against the quickest seen; the clocks' offset cancels), plus the
-                        // transit delay every pose may share (a bound: nothing measures it).
-                        // In lockstep a pose without a step (a foreign node's) counts from
-                        // its arrival only: its stamps need not follow any clock.
+                        // transit delay every pose may share (`max_latency_ms`, the
+                        // site's configured bound), or the bound its clock exchanges
+                        // measure on its own link (how old the pose can be on both clocks'
+                        // readings, whatever their offset), whichever is less: one slow
+                        // link's latency bound is not every peer's. In lockstep a pose
+                        // without a step (a foreign node's) counts from its arrival only:
+                        // its stamps need not follow any clock.
                         _ => Age::live(
-                            now.saturating_sub(p.received_ms)
-                                + if lockstep { 0 } else { p.lateness_ms }
-                                + max_latency_ms,
+                            {
+                                let assumed = now.saturating_sub(p.received_ms)
+                                    + if lockstep { 0 } else { p.lateness_ms }
+                                    + max_latency_ms;
+                                match self.peers.pose_age_ms(id, now) {
+                                    Some(measured) if !lockstep => assumed.min(measured),
+                                    _ => assumed,
+                                }
+                            },
                             step_ms,
                             max_pose_age_ms,
                         ),
@@ -1244,6 +1327,7 @@ impl Vehicle {
                 };
                 let mine = !p.alive
                     || standing
+                    || parked
                     || guard::right_of_way(
                         mine_now,
                         theirs_now,
@@ -1316,6 +1400,12 @@ impl Vehicle {
 
     /// At the start of a step: has the vehicle reached its goal? One at the exit leaves
     /// the world (the agent stops); a parked one keeps announcing its pose until stopped.
+    /// Arrived at a goal that is not the exit: parked for good. From here the vehicle holds
+    /// every step, and its poses say so (peers take it exactly where it is).
+    fn parked(&self) -> bool {
+        self.report.outcome == Outcome::Arrived && !self.exits
+    }
+
     fn check_arrival(&mut self, s: &StepStart) {
         let reached = match s.status {
             Some(VehicleStatus::Arrived) => true,

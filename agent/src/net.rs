@@ -9,8 +9,8 @@
 
 use crate::body::{RobotFix, SimInput};
 use cape_protocol::{
-    decode, encode, keys, parse_key, AgentId, Decision, DecodeError, FleetId, Instruction, Key,
-    KeyKind, SessionMsg, Tick, VehicleState,
+    decode, encode, keys, parse_key, AgentId, ClockSync, Decision, DecodeError, FleetId,
+    Instruction, Key, KeyKind, SessionMsg, Tick, VehicleState,
 };
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -33,6 +33,9 @@ pub enum Inbound {
     Session(SessionMsg),
     /// An instruction from a person or an operator to this agent.
     Say(Instruction),
+    /// A peer's clock ping, or its answer to one of mine (answers to others are not
+    /// delivered).
+    Clock(ClockSync),
 }
 
 /// Counts of dropped inbound messages, by reason. Shared with the callbacks.
@@ -209,6 +212,7 @@ pub struct Link {
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
     pose_pub: zenoh::pubsub::Publisher<'static>,
     log_pub: zenoh::pubsub::Publisher<'static>,
+    clock_pub: zenoh::pubsub::Publisher<'static>,
     drops: Arc<DropCounters>,
 }
 
@@ -313,6 +317,37 @@ impl Link {
             .await
             .map_err(zerr)?;
 
+        // Peers' clock exchanges: their pings, and their answers to mine.
+        let (f, m, t, d) = (fleet.clone(), me.clone(), tx.clone(), drops.clone());
+        subscribers.push(
+            session
+                .declare_subscriber(KeyKind::AgentClock.subscription(&fleet))
+                .callback(move |sample| {
+                    let key = sample.key_expr().as_str();
+                    let Some(Key::AgentClock(id)) = parse_key(&f, key) else {
+                        d.unexpected_key.fetch_add(1, Ordering::Relaxed);
+                        return;
+                    };
+                    if id == m {
+                        return;
+                    }
+                    let bytes = sample.payload().to_bytes();
+                    match decode::<ClockSync>(&bytes, Some(id.as_str())) {
+                        Ok(c) if c.echo.as_ref().is_none_or(|e| e.to == m) => {
+                            deliver(&t, &d, Inbound::Clock(c))
+                        }
+                        Ok(_) => {}
+                        Err(e) => d.count(key, &e),
+                    }
+                })
+                .await
+                .map_err(zerr)?,
+        );
+        let clock_pub = session
+            .declare_publisher(keys::clock(&fleet, &me))
+            .await
+            .map_err(zerr)?;
+
         // Others' liveliness (this agent's own token comes with `declare_alive`, once the
         // body is wired too).
         let (f, m, t, d) = (fleet.clone(), me.clone(), tx.clone(), drops.clone());
@@ -347,6 +382,7 @@ impl Link {
             _subscribers: subscribers,
             pose_pub,
             log_pub,
+            clock_pub,
             drops,
         })
     }
@@ -385,6 +421,11 @@ impl Link {
     /// Announces this agent's pose.
     pub async fn publish_pose(&self, pose: &cape_protocol::Pose) -> Result<(), NetError> {
         self.pose_pub.put(encode(pose)).await.map_err(zerr)
+    }
+
+    /// Publishes a clock ping or answer on this agent's clock key.
+    pub async fn publish_clock(&self, msg: &ClockSync) -> Result<(), NetError> {
+        self.clock_pub.put(encode(msg)).await.map_err(zerr)
     }
 
     /// Publishes a decision on this agent's log key.

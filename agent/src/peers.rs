@@ -8,6 +8,10 @@ use std::collections::{BTreeMap, VecDeque};
 /// How many past poses are kept per peer (for goal inference).
 pub const HISTORY_LEN: usize = 240;
 
+/// The most peers whose clock exchanges are kept (a flood of invented ids cannot grow the
+/// table without end).
+pub const MAX_CLOCKS: usize = 1024;
+
 /// What is known of one peer.
 #[derive(Debug, Clone)]
 pub struct PeerState {
@@ -34,6 +38,9 @@ pub struct PeerState {
     /// False once its liveliness token is gone. A lost peer's last pose is kept: it is an
     /// obstacle until it is heard from again.
     pub alive: bool,
+    /// Its latest pose says it is parked at its goal for good
+    /// ([`cape_protocol::Pose::parked`]).
+    pub parked: bool,
 }
 
 /// How late a peer's poses arrive, from its stamps, whatever its clock says.
@@ -73,6 +80,74 @@ impl Transit {
     }
 }
 
+/// How far ahead of this agent's clock a peer's pose clock can be, from clock exchanges
+/// ([`ClockSync`](cape_protocol::ClockSync)): a ping sent at local time `t1` and answered
+/// with the peer's pose clock reading `s`, heard back at `t2`, shows the peer's clock at most
+/// `s − t1` ahead (it read `s` no earlier than `t1`). Every exchange gives such a bound, so
+/// the smallest over the recent ones is kept (the exchange that came back quickest makes
+/// the tightest). A pose stamped `σ` was then sent no earlier than local time `σ − ahead`:
+/// its age is bounded from both clocks' readings, whatever the offset between them, with no
+/// assumed latency. Exchanges older than [`ClockBound::WINDOW_MS`] are dropped (clocks
+/// drift), and a pose the bound says was sent after it arrived shows the peer's clock
+/// jumped forward: the bound is dropped until new exchanges come.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ClockBound {
+    /// `(local time heard, ahead bound)` of recent exchanges, oldest first.
+    exchanges: VecDeque<(u64, i64)>,
+}
+
+impl ClockBound {
+    /// Exchanges are used this long, ms.
+    pub const WINDOW_MS: u64 = 30_000;
+    /// An answer later than this after its ping is not used (it bounds nothing useful).
+    pub const MAX_ROUND_TRIP_MS: u64 = 10_000;
+    /// At most this many exchanges are kept.
+    const KEPT: usize = 64;
+
+    /// Takes the answer to my ping of local time `ping_ms`, carrying the peer's pose clock
+    /// reading `stamp_ms`, heard at local time `now_ms`. False (and nothing kept) for an
+    /// answer to a ping from the future or too long ago.
+    pub fn on_answer(&mut self, ping_ms: u64, stamp_ms: u64, now_ms: u64) -> bool {
+        if ping_ms > now_ms || now_ms - ping_ms > Self::MAX_ROUND_TRIP_MS {
+            return false;
+        }
+        let ahead = stamp_ms.min(i64::MAX as u64) as i64 - ping_ms as i64;
+        self.exchanges.push_back((now_ms, ahead));
+        while self.exchanges.len() > Self::KEPT {
+            self.exchanges.pop_front();
+        }
+        true
+    }
+
+    /// The tightest bound on how far ahead the peer's clock is, ms, over the exchanges of
+    /// the last [`Self::WINDOW_MS`]; `None` without one.
+    pub fn ahead_ms(&self, now_ms: u64) -> Option<i64> {
+        self.exchanges
+            .iter()
+            .filter(|(at, _)| now_ms.saturating_sub(*at) <= Self::WINDOW_MS)
+            .map(|(_, ahead)| *ahead)
+            .min()
+    }
+
+    /// The most a pose stamped `stamp_ms`, which arrived at `received_ms`, can be aged at
+    /// `now_ms` (never less than the time since it arrived); `None` without a bound.
+    pub fn pose_age_ms(&self, stamp_ms: u64, received_ms: u64, now_ms: u64) -> Option<u64> {
+        let sent_no_earlier = stamp_ms.min(i64::MAX as u64) as i64 - self.ahead_ms(now_ms)?;
+        let age = (now_ms as i64).saturating_sub(sent_no_earlier);
+        Some(age.max(now_ms.saturating_sub(received_ms) as i64).max(0) as u64)
+    }
+
+    /// Checks the bound against a pose stamped `stamp_ms` that arrived at `received_ms`:
+    /// drops it if it says the pose was sent after it arrived.
+    fn check(&mut self, stamp_ms: u64, received_ms: u64) {
+        if let Some(ahead) = self.ahead_ms(received_ms) {
+            if stamp_ms.min(i64::MAX as u64) as i64 - ahead > received_ms as i64 {
+                self.exchanges.clear();
+            }
+        }
+    }
+}
+
 /// Why a pose was not taken into the table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PoseRejection {
@@ -90,6 +165,7 @@ pub enum PoseRejection {
 pub struct PeerTable {
     peers: BTreeMap<AgentId, PeerState>,
     departed: std::collections::BTreeSet<AgentId>,
+    clocks: BTreeMap<AgentId, ClockBound>,
 }
 
 impl PeerTable {
@@ -119,6 +195,9 @@ impl PeerTable {
         let lateness_ms = msg
             .stamp_ms
             .map_or(0, |stamp| transit.lateness(stamp, now_ms));
+        if let (Some(stamp), Some(clock)) = (msg.stamp_ms, self.clocks.get_mut(&msg.id)) {
+            clock.check(stamp, now_ms);
+        }
         let entry = self.peers.entry(msg.id.clone());
         let state = match entry {
             std::collections::btree_map::Entry::Vacant(v) => v.insert(PeerState {
@@ -132,6 +211,7 @@ impl PeerTable {
                 seq: msg.seq,
                 history: VecDeque::from([pose]),
                 alive: true,
+                parked: msg.parked,
             }),
             std::collections::btree_map::Entry::Occupied(o) => {
                 let s = o.into_mut();
@@ -156,10 +236,41 @@ impl PeerTable {
                 s.transit = transit;
                 s.seq = msg.seq;
                 s.alive = true;
+                s.parked = msg.parked;
                 s
             }
         };
         Ok(state)
+    }
+
+    /// Takes a peer's answer to my clock ping of local time `ping_ms` (see [`ClockBound`]).
+    /// False when the answer is not credible (a ping from the future, or too long ago).
+    pub fn on_clock_answer(
+        &mut self,
+        id: &AgentId,
+        ping_ms: u64,
+        stamp_ms: u64,
+        now_ms: u64,
+    ) -> bool {
+        if self.departed.contains(id) {
+            return false;
+        }
+        if !self.clocks.contains_key(id) && self.clocks.len() >= MAX_CLOCKS {
+            return false;
+        }
+        self.clocks
+            .entry(id.clone())
+            .or_default()
+            .on_answer(ping_ms, stamp_ms, now_ms)
+    }
+
+    /// The most the peer's latest pose can be aged at `now_ms`, from its clock exchanges
+    /// ([`ClockBound::pose_age_ms`]); `None` without a stamped pose or an exchange.
+    pub fn pose_age_ms(&self, id: &str, now_ms: u64) -> Option<u64> {
+        let (key, peer) = self.peers.iter().find(|(k, _)| k.as_str() == id)?;
+        self.clocks
+            .get(key)?
+            .pose_age_ms(peer.stamp_ms?, peer.received_ms, now_ms)
     }
 
     /// Marks a peer alive (its liveliness token appeared).
@@ -204,6 +315,7 @@ impl PeerTable {
     /// until its liveliness token appears again.
     pub fn depart(&mut self, id: &AgentId) {
         self.peers.remove(id);
+        self.clocks.remove(id);
         self.departed.insert(id.clone());
     }
 }
@@ -214,6 +326,51 @@ mod tests {
 
     fn msg(id: &str, seq: u64, step: u64, x: f64) -> cape_protocol::Pose {
         cape_protocol::Pose::new(AgentId::new(id).unwrap(), seq, x, 100.0, 0.0).at_step(step)
+    }
+
+    #[test]
+    fn clock_exchanges_bound_a_pose_age_whatever_the_offset() {
+        // The peer's pose clock is 90 s ahead of mine; answers take 4 ms each way, one
+        // exchange is slow (120 ms); poses take 300 ms in transit.
+        let offset: u64 = 90_000;
+        let mut c = ClockBound::default();
+        assert_eq!(c.pose_age_ms(1_000 + offset, 1_300, 1_300), None);
+        assert!(c.on_answer(1_000, 1_004 + offset, 1_008));
+        assert!(c.on_answer(2_000, 2_060 + offset, 2_120));
+        assert_eq!(c.ahead_ms(2_120), Some(offset as i64 + 4));
+        // A pose sent at 3_000 (stamped 3_000 + offset) arrives at 3_300; at 3_350 it is
+        // 350 ms old: the bound says at most 354 (the quick exchange's 4 ms of doubt).
+        assert_eq!(c.pose_age_ms(3_000 + offset, 3_300, 3_350), Some(354));
+        // Never below the time since it arrived.
+        assert!(
+            c.pose_age_ms(3_000 + offset - 10_000, 3_300, 3_350)
+                .unwrap()
+                >= 50
+        );
+        // Answers from the future or too late are not used.
+        assert!(!c.on_answer(5_000, 0, 4_000));
+        assert!(!c.on_answer(0, 0, ClockBound::MAX_ROUND_TRIP_MS + 1));
+        // Old exchanges age out.
+        assert_eq!(c.ahead_ms(2_120 + ClockBound::WINDOW_MS + 1), None);
+    }
+
+    #[test]
+    fn a_peer_clock_that_jumps_forward_drops_its_bound() {
+        let mut t = PeerTable::new();
+        let id = AgentId::new("car_2").unwrap();
+        assert!(t.on_clock_answer(&id, 1_000, 51_004, 1_008));
+        let stamped = |seq: u64, stamp: u64| {
+            cape_protocol::Pose::new(id.clone(), seq, 0.0, 0.0, 0.0).stamped(stamp)
+        };
+        t.on_pose(&stamped(1, 52_000), 2_005).unwrap();
+        assert_eq!(t.pose_age_ms("car_2", 2_105), Some(109));
+        // Its clock jumps 10 s forward: the bound would call the pose sent after it came.
+        t.on_pose(&stamped(2, 62_200), 2_205).unwrap();
+        assert_eq!(t.pose_age_ms("car_2", 2_305), None);
+        // A departed peer's exchanges go with it.
+        assert!(t.on_clock_answer(&id, 3_000, 53_004, 3_008));
+        t.depart(&id);
+        assert!(!t.on_clock_answer(&id, 4_000, 54_004, 4_008));
     }
 
     #[test]

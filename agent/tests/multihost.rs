@@ -227,12 +227,15 @@ fn cut_off(run: &mut Run) {
 /// Two cars head-on in the north aisle (as in `parking_lot_2car.toml`): they must meet,
 /// negotiate and pass; a third crosses the lot on the south aisle, on a host of its own.
 const MEET_FLEET: &str = r#"
+# The trigger radius is wider than the shipped fleets' 700: on the late link each car sees
+# the other's poses up to a second old, and its guard keeps a second of the other's motion
+# (750) between them, so at 700 they would hold short of meeting and pass without a word.
 fleet = "multihost"
 map = "{MAP}"
 
 [world]
 max_steps = 1000
-trigger_radius = 700
+trigger_radius = 1200
 cooldown_steps = 3
 step_hz = 5
 max_hold_steps = 10
@@ -265,9 +268,6 @@ goal = "C"                   # row M2, charger
 
 /// The head-on pair, with car_2's link late and bursty.
 #[test]
-#[ignore = "open defect (issue 7): with the late link's 400 ms latency bound every peer grows \
-            by 2.7 steps, and car_1 ends held beside car_3 for good (no collision); run with \
-            --ignored"]
 fn a_peer_whose_poses_arrive_late_and_in_bursts() {
     multihost(&Spec {
         test: "a_peer_whose_poses_arrive_late_and_in_bursts",
@@ -341,9 +341,6 @@ fn late_and_bursty(run: &mut Run) {
 
 /// The head-on pair, their wall clocks 135 s apart: car_1's 45 s slow, car_2's 90 s fast.
 #[test]
-#[ignore = "flaky under load (issue 7, open): passed on a quiet 2-core machine, failed with a \
-            build and a fuzzer running: late poses grow car_3 until car_1 is held beside it \
-            for good (no collision); run with --ignored"]
 fn peers_whose_clocks_are_skewed() {
     multihost(&Spec {
         test: "peers_whose_clocks_are_skewed",
@@ -420,6 +417,15 @@ const SCENARIO_LIMIT: Duration = Duration::from_secs(420);
 const LEASE_MS: u64 = 3_000;
 
 const ROLE: &str = "CAPE_MULTIHOST_ROLE";
+/// How a child copy of this binary is asked to run the one test (after its name): ignored
+/// or not, so that a test run with `--ignored` runs in its children too (without it they
+/// would skip the test and report success).
+const CHILD_TEST_ARGS: [&str; 4] = [
+    "--exact",
+    "--include-ignored",
+    "--nocapture",
+    "--test-threads=1",
+];
 const SUBNET: &str = "10.231.0";
 const ROUTER_IP: &str = "10.231.0.1";
 const ZENOH_PORT: u16 = 7447;
@@ -467,7 +473,8 @@ fn outer_main(spec: &Spec) {
     let mut cmd = Command::new("ip");
     cmd.args(["netns", "exec", &net.router()])
         .arg(&exe)
-        .args([spec.test, "--exact", "--nocapture", "--test-threads=1"])
+        .arg(spec.test)
+        .args(CHILD_TEST_ARGS)
         .env(ROLE, "scenario")
         .env("CAPE_MH_DIR", &dir)
         .env("CAPE_MH_NS", &net.prefix);
@@ -486,6 +493,10 @@ fn outer_main(spec: &Spec) {
     drop(net);
     match status {
         Some(s) if s.success() => {
+            assert!(
+                output.contains("1 passed"),
+                "the scenario did not run the test: {output}"
+            );
             let _ = std::fs::remove_dir_all(&dir);
         }
         other => panic!(
@@ -863,7 +874,8 @@ fn scenario_main(spec: &Spec) {
         let mut cmd = Command::new("ip");
         cmd.args(["netns", "exec", &host_ns(&prefix, i + 1)])
             .arg(&exe)
-            .args([spec.test, "--exact", "--nocapture", "--test-threads=1"])
+            .arg(spec.test)
+            .args(CHILD_TEST_ARGS)
             .env(ROLE, "host")
             .env("CAPE_MH_ID", id)
             .env("CAPE_MH_FLEET", &fleet.name)

@@ -22,8 +22,8 @@
 use std::fmt::Debug;
 
 use cape_protocol::{
-    decode, decode_robot_pose, encode, AgentId, Command, Decision, DecodeError, Instruction,
-    Message, Pose, SessionMsg, Tick, VehicleState,
+    decode, decode_robot_pose, encode, AgentId, ClockSync, Command, Decision, DecodeError,
+    Instruction, Message, Pose, SessionMsg, Tick, VehicleState,
 };
 
 /// Splits an input into the payload and the key id after its last NUL, if any (taken as
@@ -51,6 +51,7 @@ pub fn check(data: &[u8]) -> usize {
         check_as::<Decision>(payload, key),
         check_as::<Instruction>(payload, key),
         check_as::<SessionMsg>(payload, key),
+        check_as::<ClockSync>(payload, key),
         check_robot_pose(payload),
     ]
     .into_iter()

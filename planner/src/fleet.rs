@@ -82,7 +82,9 @@ pub struct WorldParams {
     /// Live mode: an assumed bound on how long a pose spends in transit, ms, added to the
     /// age of every peer pose. Stamps measure only how much later than the quickest a pose
     /// came (clocks may differ), not the delay all poses share; this is that delay's bound.
-    /// Default 0 (a LAN); set it for a link known to be slow.
+    /// A peer whose clock exchanges bound its poses' age tighter is taken at that bound
+    /// instead, so one slow link's figure does not grow every peer. Default 0 (a LAN); set
+    /// it for a link known to be slow.
     pub max_latency_ms: u64,
     /// Seed for everything random in an episode. Default 0.
     pub seed: u64,

@@ -27,6 +27,7 @@ pub const MAX_TURN_MS: u64 = 60_000;
 /// | `stamp_ms` | u64, optional | sender's clock, ms (live robots); absent in simulation |
 /// | `x`, `y` | f64 | position, map frame (origin top-left, +y down), map units |
 /// | `theta` | f64 | heading, degrees, 0° = +x, +90° = +y, in (-180, 180] |
+/// | `parked` | bool, optional | `true`: parked at its goal, it will not move again (default `false`) |
 ///
 /// ```
 /// use cape_protocol::{decode, encode, Pose};
@@ -57,6 +58,10 @@ pub struct Pose {
     pub y: f64,
     /// Heading in degrees, 0° = +x, +90° = +y.
     pub theta: f64,
+    /// The sender is parked at its goal and will not move again while it runs: a promise
+    /// that lets a peer take it exactly where it is, however late its poses come.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub parked: bool,
 }
 
 impl Pose {
@@ -71,7 +76,14 @@ impl Pose {
             x,
             y,
             theta,
+            parked: false,
         }
+    }
+
+    /// The same pose, marked parked for good when `parked` (see [`Pose::parked`]).
+    pub fn parked_for_good(mut self, parked: bool) -> Self {
+        self.parked = parked;
+        self
     }
 
     /// The same pose, taken at execution step `step`.
@@ -93,6 +105,95 @@ impl Pose {
 }
 
 impl Message for Pose {
+    fn sender(&self) -> &AgentId {
+        &self.id
+    }
+    fn seq(&self) -> u64 {
+        self.seq
+    }
+    fn key_id(&self) -> Option<&str> {
+        Some(self.id.as_str())
+    }
+}
+
+/// A clock exchange, on `cape/<fleet>/agent/<id>/clock` (live agents, about once a second).
+///
+/// Every message is a *ping*: `ping_ms` is a reading of the sender's own local clock, which
+/// means nothing to anyone else and is only echoed back. A message with `echo` is also a
+/// reply to the ping of agent `echo.to`, sent at once on receipt. From the reply, the agent
+/// that pinged at its local time `t1 = echo.ping_ms` and hears the answer at `t2` knows that
+/// the replier's pose clock read `stamp_ms` at some moment between the two; so for a pose
+/// that peer stamps `σ` later, sent at local time `σ − θ` (θ the replier's clock minus the
+/// local one, θ ≤ `stamp_ms − t1`), the pose's age at local time `now` is at most
+/// `now − σ + stamp_ms − t1`: a bound on how old its poses are, whatever its clock says,
+/// that no shared latency figure has to supply.
+///
+/// | field | type | meaning |
+/// |---|---|---|
+/// | `v` | u32 | protocol version, 1 |
+/// | `id` | string | the sender |
+/// | `seq` | u64 | sender's sequence number |
+/// | `ping_ms` | u64 | sender's local clock, ms (opaque: echoed back) |
+/// | `stamp_ms` | u64 | sender's pose clock (what its poses' `stamp_ms` read), ms |
+/// | `echo` | object, optional | `{to, ping_ms}`: answers `to`'s ping of that `ping_ms` |
+///
+/// ```
+/// use cape_protocol::{decode, ClockSync};
+/// let json = r#"{"v":1,"id":"car_2","seq":4,"ping_ms":81234,"stamp_ms":1797498338560,"echo":{"to":"car_1","ping_ms":5120}}"#;
+/// let m: ClockSync = decode(json.as_bytes(), Some("car_2"))?;
+/// assert_eq!(m.echo.map(|e| (e.to.to_string(), e.ping_ms)), Some(("car_1".into(), 5120)));
+/// # Ok::<(), cape_protocol::DecodeError>(())
+/// ```
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ClockSync {
+    /// Protocol version, [`PROTOCOL_VERSION`].
+    pub v: u32,
+    /// The sender.
+    pub id: AgentId,
+    /// Sender's sequence number.
+    pub seq: u64,
+    /// The sender's local clock, ms: echoed back by whoever answers.
+    pub ping_ms: u64,
+    /// The sender's pose clock, ms.
+    pub stamp_ms: u64,
+    /// The ping this message answers.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub echo: Option<ClockEcho>,
+}
+
+/// The ping a [`ClockSync`] answers.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ClockEcho {
+    /// Whose ping.
+    pub to: AgentId,
+    /// Its `ping_ms`, as received.
+    pub ping_ms: u64,
+}
+
+impl ClockSync {
+    /// A ping from `id`.
+    pub fn ping(id: AgentId, seq: u64, ping_ms: u64, stamp_ms: u64) -> Self {
+        ClockSync {
+            v: PROTOCOL_VERSION,
+            id,
+            seq,
+            ping_ms,
+            stamp_ms,
+            echo: None,
+        }
+    }
+
+    /// This ping answering `to`'s ping `their_ping_ms`.
+    pub fn answering(mut self, to: AgentId, their_ping_ms: u64) -> Self {
+        self.echo = Some(ClockEcho {
+            to,
+            ping_ms: their_ping_ms,
+        });
+        self
+    }
+}
+
+impl Message for ClockSync {
     fn sender(&self) -> &AgentId {
         &self.id
     }

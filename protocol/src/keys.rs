@@ -13,6 +13,7 @@
 //! | `cape/<fleet>/agent/<id>/probe` | [`Key::AgentProbe`] | agent `<id>`, at start (client mode) | anything: checks the network delivers what the agent puts |
 //! | `cape/<fleet>/agent/<id>/robot/pose` | [`Key::RobotPose`] | robot `<id>`'s adapter | [`RobotPose`](crate::RobotPose) |
 //! | `cape/<fleet>/agent/<id>/robot/cmd` | [`Key::RobotCmd`] | agent `<id>` | [`Command`](crate::Command) for the robot |
+//! | `cape/<fleet>/agent/<id>/clock` | [`Key::AgentClock`] | agent `<id>` (live) | [`ClockSync`](crate::ClockSync) |
 //!
 //! The robot keys are defaults: `cape-agent run --body robot` takes others on its command
 //! line. They sit under the agent's own prefix, so a site ACL that lets each robot write only
@@ -70,6 +71,8 @@ pub enum Key {
     /// `cape/<fleet>/agent/<id>/robot/cmd`: the verified waypoint of each step, for the
     /// robot's stack.
     RobotCmd(AgentId),
+    /// `cape/<fleet>/agent/<id>/clock`: the agent's clock exchanges with its peers (live).
+    AgentClock(AgentId),
 }
 
 /// The kind of a [`Key`], without its id: what a subscription selects.
@@ -98,11 +101,13 @@ pub enum KeyKind {
     RobotPose,
     /// See [`Key::RobotCmd`].
     RobotCmd,
+    /// See [`Key::AgentClock`].
+    AgentClock,
 }
 
 impl KeyKind {
     /// Every kind, in table order.
-    pub const ALL: [KeyKind; 11] = [
+    pub const ALL: [KeyKind; 12] = [
         KeyKind::AgentAlive,
         KeyKind::AgentPose,
         KeyKind::AgentLog,
@@ -114,6 +119,7 @@ impl KeyKind {
         KeyKind::AgentProbe,
         KeyKind::RobotPose,
         KeyKind::RobotCmd,
+        KeyKind::AgentClock,
     ];
 
     /// The key expression that subscribes to every key of this kind in `fleet`, with `*` in
@@ -136,6 +142,7 @@ impl KeyKind {
             KeyKind::AgentProbe => format!("{ROOT}/{fleet}/agent/{id}/probe"),
             KeyKind::RobotPose => format!("{ROOT}/{fleet}/agent/{id}/robot/pose"),
             KeyKind::RobotCmd => format!("{ROOT}/{fleet}/agent/{id}/robot/cmd"),
+            KeyKind::AgentClock => format!("{ROOT}/{fleet}/agent/{id}/clock"),
         }
     }
 }
@@ -155,6 +162,7 @@ impl Key {
             Key::AgentProbe(_) => KeyKind::AgentProbe,
             Key::RobotPose(_) => KeyKind::RobotPose,
             Key::RobotCmd(_) => KeyKind::RobotCmd,
+            Key::AgentClock(_) => KeyKind::AgentClock,
         }
     }
 
@@ -172,7 +180,8 @@ impl Key {
             | Key::SimCmd(id)
             | Key::AgentProbe(id)
             | Key::RobotPose(id)
-            | Key::RobotCmd(id) => Some(id.as_str()),
+            | Key::RobotCmd(id)
+            | Key::AgentClock(id) => Some(id.as_str()),
             Key::Session(s) => Some(s.as_str()),
             Key::SimClock => None,
         }
@@ -244,6 +253,11 @@ pub fn robot_cmd(fleet: &FleetId, id: &AgentId) -> String {
     Key::RobotCmd(id.clone()).to_key_expr(fleet)
 }
 
+/// `cape/<fleet>/agent/<id>/clock`.
+pub fn clock(fleet: &FleetId, id: &AgentId) -> String {
+    Key::AgentClock(id.clone()).to_key_expr(fleet)
+}
+
 /// Which key of `fleet` the concrete key expression `key` is, with its id.
 ///
 /// Returns `None` for a key of another fleet, a key of unknown shape, a key with a
@@ -262,6 +276,7 @@ pub fn parse_key(fleet: &FleetId, key: &str) -> Option<Key> {
                 "log" => Some(Key::AgentLog(id)),
                 "say" => Some(Key::AgentSay(id)),
                 "probe" => Some(Key::AgentProbe(id)),
+                "clock" => Some(Key::AgentClock(id)),
                 _ => None,
             }
         }
@@ -308,7 +323,8 @@ mod tests {
             Key::SimCmd(a.clone()),
             Key::AgentProbe(a.clone()),
             Key::RobotPose(a.clone()),
-            Key::RobotCmd(a),
+            Key::RobotCmd(a.clone()),
+            Key::AgentClock(a),
         ]
     }
 
@@ -330,6 +346,7 @@ mod tests {
                 "cape/demo/agent/car_1/probe",
                 "cape/demo/agent/car_1/robot/pose",
                 "cape/demo/agent/car_1/robot/cmd",
+                "cape/demo/agent/car_1/clock",
             ]
         );
     }
@@ -360,6 +377,7 @@ mod tests {
                 "cape/demo/agent/*/probe",
                 "cape/demo/agent/*/robot/pose",
                 "cape/demo/agent/*/robot/cmd",
+                "cape/demo/agent/*/clock",
             ]
         );
         assert_eq!(fleet_subscription(&f), "cape/demo/**");

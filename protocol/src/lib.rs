@@ -101,7 +101,8 @@ pub mod session;
 pub mod sim_to_agent;
 
 pub use agent_to_agent::{
-    CloseReason, Pose, SessionClose, SessionMsg, SessionOpen, Utterance, MAX_MEMBERS, MAX_TURN_MS,
+    ClockEcho, ClockSync, CloseReason, Pose, SessionClose, SessionMsg, SessionOpen, Utterance,
+    MAX_MEMBERS, MAX_TURN_MS,
 };
 pub use agent_to_observer::{Backends, Decision, HeardUtterance, InferredGoal, StepBackend};
 pub use agent_to_sim::{Command, Motion};

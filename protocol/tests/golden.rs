@@ -8,7 +8,7 @@
 use std::path::PathBuf;
 
 use cape_protocol::{
-    decode, encode, AgentId, Backends, CloseReason, Command, Decision, HeardUtterance,
+    decode, encode, AgentId, Backends, ClockSync, CloseReason, Command, Decision, HeardUtterance,
     InferredGoal, Instruction, Message, Motion, Pose, SessionClose, SessionId, SessionMsg,
     SessionOpen, StepBackend, Tick, Utterance, VehicleState, VehicleStatus, PROTOCOL_VERSION,
 };
@@ -58,6 +58,23 @@ fn pose_sim() {
 fn pose_live() {
     let p = Pose::new(id("robot_7"), 90210, 312.25, -4.0, 179.5).stamped(1_733_990_400_123);
     check("pose_live", &p, Some("robot_7"));
+}
+
+#[test]
+fn pose_parked() {
+    let p = Pose::new(id("robot_7"), 90211, 880.0, 310.0, -90.0)
+        .stamped(1_733_990_400_323)
+        .parked_for_good(true);
+    check("pose_parked", &p, Some("robot_7"));
+}
+
+#[test]
+fn clock_ping_and_answer() {
+    let ping = ClockSync::ping(id("car_1"), 4, 5_120, 1_733_990_400_123);
+    check("clock_ping", &ping, Some("car_1"));
+    let answer =
+        ClockSync::ping(id("car_2"), 9, 81_234, 1_733_990_400_131).answering(id("car_1"), 5_120);
+    check("clock_answer", &answer, Some("car_2"));
 }
 
 #[test]
@@ -253,12 +270,15 @@ fn every_golden_file_is_checked() {
     assert_eq!(
         names,
         [
+            "clock_answer.json",
+            "clock_ping.json",
             "command_hold.json",
             "command_waypoint.json",
             "decision.json",
             "instruction.json",
             "pose.json",
             "pose_live.json",
+            "pose_parked.json",
             "session_close.json",
             "session_close_superseded.json",
             "session_open.json",
