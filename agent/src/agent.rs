@@ -679,13 +679,28 @@ impl Vehicle {
         }
     }
 
+    /// A peer taken for lost is heard from again (its token, or a pose). The holds counted
+    /// towards taking lost peers where they were last seen start again: that trust is for
+    /// peers that stay gone, and a peer whose liveliness only flickered (a router can drop
+    /// and restore a token) is moving, not where it was.
+    fn peer_revived(&mut self, id: &AgentId) {
+        if self.lost_holds > 0 {
+            tracing::info!(peer = %id, holds = self.lost_holds, "lost peer back: its holds start again");
+        }
+        self.lost_holds = 0;
+    }
+
     fn on_inbound(&mut self, ev: Inbound) -> Vec<Action> {
         let now = self.now();
         match ev {
             Inbound::Pose(p) => {
+                let revived = self.peers.get(p.id.as_str()).is_some_and(|s| !s.alive);
                 if let Err(why) = self.peers.on_pose(&p, now.0) {
                     tracing::debug!(peer = %p.id, ?why, "pose not taken");
                     return vec![];
+                }
+                if revived {
+                    self.peer_revived(&p.id);
                 }
                 self.unplaced.remove(&p.id);
                 if !self.method.negotiates() {
@@ -699,6 +714,9 @@ impl Vehicle {
                 self.negotiator.on_peer_pose(&p, now)
             }
             Inbound::Alive(id) => {
+                if self.peers.get(id.as_str()).is_some_and(|s| !s.alive) {
+                    self.peer_revived(&id);
+                }
                 self.peers.on_alive(&id);
                 if self.peers.get(id.as_str()).is_none() {
                     // Alive but not yet placed: wait for its first pose (bounded).
@@ -1316,7 +1334,10 @@ impl Vehicle {
                         ),
                     }
                 };
-                // A lost peer is not going anywhere of its own accord: it is where it was.
+                // A lost peer may still be moving: its link has gone, not its wheels (and a
+                // router can drop a live token for a moment), and it agreed to nothing. Until
+                // it has held this vehicle max_hold_steps it may be anywhere within a step of
+                // where it was seen, grown by its age; then it is taken where it was.
                 // Live, the two sides see each other's poses at different times (a late link,
                 // or just the moment a car starts), so who is moving or standing is not known
                 // alike: only the negotiated order and the ids are, and only they decide.
@@ -1325,16 +1346,19 @@ impl Vehicle {
                 } else {
                     (guard::Activity::Moving, guard::Activity::Moving)
                 };
-                let mine = !p.alive
-                    || standing
-                    || parked
-                    || guard::right_of_way(
-                        mine_now,
-                        theirs_now,
-                        self.first_by_round.get(id).copied(),
-                        me,
-                        id,
-                    );
+                let mine = if p.alive {
+                    standing
+                        || parked
+                        || guard::right_of_way(
+                            mine_now,
+                            theirs_now,
+                            self.first_by_round.get(id).copied(),
+                            me,
+                            id,
+                        )
+                } else {
+                    trust_lost
+                };
                 let rule = if mine {
                     guard::PeerRule::Stays
                 } else {

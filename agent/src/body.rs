@@ -257,13 +257,17 @@ impl ClockSeat {
         }
     }
 
-    fn commanded(&self, step: u64) {
+    /// Marks this seat commanded for `step`; false when the clock has already left that
+    /// step (the command is too late to count).
+    fn commanded(&self, step: u64) -> bool {
         let shared = &self.clock.shared;
         let mut st = shared.lock();
-        if st.step == step {
-            st.done.insert(self.id);
-            shared.advance_if_all_done(&mut st);
+        if st.step != step {
+            return false;
         }
+        st.done.insert(self.id);
+        shared.advance_if_all_done(&mut st);
+        true
     }
 }
 
@@ -330,10 +334,16 @@ impl Body for KinematicBody {
     }
 
     async fn command(&mut self, step: u64, motion: &Motion) -> Result<(), BodyError> {
-        self.set_target(motion);
+        // On a shared clock, as in the simulator: a command for a step the clock has left
+        // (it passed the step's deadline) is dropped and the vehicle holds. Its peers, seeing
+        // its pose lag, take it as standing; a late move would make that wrong.
         if let Ticks::Shared(seat) = &self.ticks {
-            seat.commanded(step);
+            if !seat.commanded(step) {
+                tracing::debug!(step, "command for a step the clock has left: dropped");
+                return Ok(());
+            }
         }
+        self.set_target(motion);
         Ok(())
     }
 }
@@ -588,5 +598,27 @@ mod tests {
         let s = b.next_step().await.unwrap();
         assert!((s.pose.x - 250.0).abs() < 1e-9);
         assert_eq!(s.step, 4);
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn on_a_shared_clock_a_command_too_late_for_its_step_is_dropped() {
+        let v = VehicleParams::default();
+        let clock = StepClock::start(Duration::from_millis(100));
+        let mut b = KinematicBody::on_clock(Pose::new(0.0, 0.0, 0.0), &v, &clock);
+        let to = |x: f64| Motion::Waypoint {
+            x,
+            y: 0.0,
+            theta: 0.0,
+        };
+        assert_eq!(b.next_step().await.unwrap().step, 1);
+        // The deadline passes: the clock moves on without this body's command.
+        tokio::time::sleep(Duration::from_millis(250)).await;
+        assert!(clock.step() > 1);
+        b.command(1, &to(100.0)).await.unwrap();
+        let s = b.next_step().await.unwrap();
+        assert_eq!(s.pose.x, 0.0, "a late command moved the body: {s:?}");
+        // A command in time moves it.
+        b.command(s.step, &to(100.0)).await.unwrap();
+        assert_eq!(b.next_step().await.unwrap().pose.x, 100.0);
     }
 }
