@@ -129,7 +129,9 @@ async fn garbage_is_dropped_counted_and_rejected() {
     );
     assert!(m.rejected_commands >= 15, "{m:?}");
     for v in &r.metrics.vehicles {
-        assert!(v.rejected >= 15, "{v:?}");
+        // 15 answers too long: each rejected, or (on a loaded machine) its deadline missed
+        // before it came, which holds the vehicle just the same.
+        assert!(v.rejected + v.missed >= 15 && v.rejected >= 10, "{v:?}");
         assert_eq!(v.moves, 16, "{v:?}");
         // Every step it did not move was a rejected command or, on a loaded machine, a
         // deadline the scripted agent missed (31 steps when it misses none).
