@@ -65,7 +65,7 @@ impl Transit {
     /// Takes a pose stamped `stamp_ms` (sender's clock) that arrived at `arrival_ms` (this
     /// agent's clock); returns how much later than the quickest pose it came, ms.
     pub fn lateness(&mut self, stamp_ms: u64, arrival_ms: u64) -> u64 {
-        let offset = arrival_ms as i64 - stamp_ms.min(i64::MAX as u64) as i64;
+        let offset = signed_ms(arrival_ms) - signed_ms(stamp_ms);
         let min = match self.min_offset_ms {
             Some(m) if m <= offset => m,
             _ => offset,
@@ -111,7 +111,7 @@ impl ClockBound {
         if ping_ms > now_ms || now_ms - ping_ms > Self::MAX_ROUND_TRIP_MS {
             return false;
         }
-        let ahead = stamp_ms.min(i64::MAX as u64) as i64 - ping_ms as i64;
+        let ahead = signed_ms(stamp_ms) - signed_ms(ping_ms);
         self.exchanges.push_back((now_ms, ahead));
         while self.exchanges.len() > Self::KEPT {
             self.exchanges.pop_front();
@@ -132,20 +132,35 @@ impl ClockBound {
     /// The most a pose stamped `stamp_ms`, which arrived at `received_ms`, can be aged at
     /// `now_ms` (never less than the time since it arrived); `None` without a bound.
     pub fn pose_age_ms(&self, stamp_ms: u64, received_ms: u64, now_ms: u64) -> Option<u64> {
-        let sent_no_earlier = stamp_ms.min(i64::MAX as u64) as i64 - self.ahead_ms(now_ms)?;
-        let age = (now_ms as i64).saturating_sub(sent_no_earlier);
-        Some(age.max(now_ms.saturating_sub(received_ms) as i64).max(0) as u64)
+        let age = signed_ms(now_ms).saturating_sub(self.sent_no_earlier(stamp_ms, now_ms)?);
+        Some(
+            age.max(signed_ms(now_ms.saturating_sub(received_ms)))
+                .max(0) as u64,
+        )
+    }
+
+    /// The earliest local time a pose stamped `stamp_ms` can have been sent, by the bound
+    /// at `now_ms`.
+    fn sent_no_earlier(&self, stamp_ms: u64, now_ms: u64) -> Option<i64> {
+        Some(signed_ms(stamp_ms) - self.ahead_ms(now_ms)?)
     }
 
     /// Checks the bound against a pose stamped `stamp_ms` that arrived at `received_ms`:
     /// drops it if it says the pose was sent after it arrived.
     fn check(&mut self, stamp_ms: u64, received_ms: u64) {
-        if let Some(ahead) = self.ahead_ms(received_ms) {
-            if stamp_ms.min(i64::MAX as u64) as i64 - ahead > received_ms as i64 {
-                self.exchanges.clear();
-            }
+        if self
+            .sent_no_earlier(stamp_ms, received_ms)
+            .is_some_and(|sent| sent > signed_ms(received_ms))
+        {
+            self.exchanges.clear();
         }
     }
+}
+
+/// A clock reading as a signed number, for differences between clocks (readings beyond
+/// `i64::MAX` ms, 292 million years, are taken as that).
+fn signed_ms(ms: u64) -> i64 {
+    ms.min(i64::MAX as u64) as i64
 }
 
 /// Why a pose was not taken into the table.

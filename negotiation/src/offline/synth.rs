@@ -510,9 +510,12 @@ fn lateral(
     if window.is_empty() {
         return None;
     }
-    let all: Vec<&Path> = preds.iter().map(|(_, p)| p).collect();
-    let before = total_of(gaps, timeline, &all);
-    let before_targets = total_of(gaps, timeline, targets).conflict_steps;
+    // The peers' tracks stay the same for every offset tried: worked out once.
+    let all: Vec<Track<'_>> = preds.iter().map(|(_, p)| gaps.track(p)).collect();
+    let targets: Vec<Track<'_>> = targets.iter().map(|p| gaps.track(p)).collect();
+    let mine = gaps.track(timeline);
+    let before = total(gaps, &mine, &all, usize::MAX);
+    let before_targets = total(gaps, &mine, &targets, usize::MAX).conflict_steps;
     for d in &params.lateral_offsets {
         if !(d.is_finite() && *d > 0.0) {
             continue;
@@ -528,10 +531,11 @@ fn lateral(
         if world.check_path(&tl).is_err() {
             continue;
         }
-        let after = total_of(gaps, &tl, &all);
+        let moved = gaps.track(&tl);
+        let after = total(gaps, &moved, &all, usize::MAX);
         if after.conflict_steps <= before.conflict_steps
             && after.min_gap >= before.min_gap
-            && total_of(gaps, &tl, targets).conflict_steps <= before_targets
+            && total(gaps, &moved, &targets, usize::MAX).conflict_steps <= before_targets
         {
             return Some((moves, tl, ix));
         }
