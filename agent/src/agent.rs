@@ -198,6 +198,15 @@ const BLOCKED_REPLAN_HOLDS: u32 = 3;
 /// its last pose.
 const LOST_REPLAN_HOLDS: u32 = 3;
 
+/// Lost this long (ms, and held `max_hold_steps` for lost peers), a peer that did not say it
+/// parked is taken for crashed rather than cut off for a moment: a router that drops and
+/// restores live tokens does so for tens of milliseconds (measured: about 40 ms in
+/// `tests/tests/security.rs`).
+const LOST_TRUST_MS: u64 = 3_000;
+
+/// Lost this long (ms) within two steps of an exit, a peer has left the world through it.
+const EXIT_GRACE_MS: u64 = 500;
+
 /// How long, in lockstep, the agent waits for its live peers' poses of a step before it
 /// decides without them.
 const POSE_BARRIER: Duration = Duration::from_millis(10_000);
@@ -415,7 +424,9 @@ pub async fn run_agent(
             }
             (None, None) => {
                 let body = match &opts.clock {
-                    Some(clock) => KinematicBody::on_clock(spec.start_pose, &fleet.vehicle, clock),
+                    Some(clock) => {
+                        KinematicBody::on_clock(spec.start_pose, &fleet.vehicle, clock, &spec.id)
+                    }
                     None => {
                         KinematicBody::new(spec.start_pose, &fleet.vehicle, fleet.world.step_hz)
                     }
@@ -679,7 +690,7 @@ impl Vehicle {
         }
     }
 
-    /// A peer taken for lost is heard from again (its token, or a pose). The holds counted
+    /// A peer taken for lost is heard from again (a pose, not only its token). The holds counted
     /// towards taking lost peers where they were last seen start again: that trust is for
     /// peers that stay gone, and a peer whose liveliness only flickered (a router can drop
     /// and restore a token) is moving, not where it was.
@@ -694,7 +705,10 @@ impl Vehicle {
         let now = self.now();
         match ev {
             Inbound::Pose(p) => {
-                let revived = self.peers.get(p.id.as_str()).is_some_and(|s| !s.alive);
+                let revived = self
+                    .peers
+                    .get(p.id.as_str())
+                    .is_some_and(|s| s.unseen_since(self.lockstep, self.report.steps).is_some());
                 if let Err(why) = self.peers.on_pose(&p, now.0) {
                     tracing::debug!(peer = %p.id, ?why, "pose not taken");
                     return vec![];
@@ -714,9 +728,8 @@ impl Vehicle {
                 self.negotiator.on_peer_pose(&p, now)
             }
             Inbound::Alive(id) => {
-                if self.peers.get(id.as_str()).is_some_and(|s| !s.alive) {
-                    self.peer_revived(&id);
-                }
+                // Not yet revived: that takes a pose (the ones sent while its token was
+                // gone were lost with it).
                 self.peers.on_alive(&id);
                 if self.peers.get(id.as_str()).is_none() {
                     // Alive but not yet placed: wait for its first pose (bounded).
@@ -725,21 +738,14 @@ impl Vehicle {
                 vec![]
             }
             Inbound::Lost(id) => {
-                // A vehicle that went out through the exit has left the world. Its last pose
-                // may be a step short of the exit (the token can overtake the final pose).
-                let near = 2.0 * self.fleet.vehicle.max_step;
-                let left =
-                    self.peers.get(id.as_str()).is_some_and(|p| {
-                        self.fleet.map.places.iter().any(|pl| {
-                            pl.kind == PlaceKind::Exit && pl.pose.distance(&p.pose) <= near
-                        })
-                    });
-                if left {
-                    self.peers.depart(&id);
-                } else {
-                    self.peers.on_lost(&id);
-                }
-                tracing::info!(peer = %id, left, "peer lost");
+                self.peers.on_lost(&id, now.0, self.report.steps);
+                // Near the exit it may have left the world (its last pose may be a step
+                // short of the exit: the token can overtake the final pose); it is taken to
+                // have left once it stays gone EXIT_GRACE_MS (`depart_through_exit`), not at
+                // once: a router can drop a live token for a moment, and a vehicle merely
+                // driving past the exit must not drop out of the guard.
+                let near_exit = self.near_exit(&id);
+                tracing::info!(peer = %id, near_exit, "peer lost");
                 if self.lockstep {
                     // Told to the negotiator with the rest of the step, at the barrier.
                     self.step_gone.push(id);
@@ -929,7 +935,7 @@ impl Vehicle {
                     let in_my_way = self.blocked_by.as_ref().is_some_and(|(peer, n)| {
                         peer.as_str() == id.as_str() && *n >= BLOCKED_REPLAN_HOLDS
                     });
-                    !p.alive || in_my_way
+                    p.unseen() || in_my_way
                 })
                 .map(|(_, p)| p.pose)
                 .collect(),
@@ -1060,8 +1066,43 @@ impl Vehicle {
         });
     }
 
+    /// Is this peer's latest pose within two steps of an exit?
+    fn near_exit(&self, id: &AgentId) -> bool {
+        let near = 2.0 * self.fleet.vehicle.max_step;
+        self.peers.get(id.as_str()).is_some_and(|p| {
+            self.fleet
+                .map
+                .places
+                .iter()
+                .any(|pl| pl.kind == PlaceKind::Exit && pl.pose.distance(&p.pose) <= near)
+        })
+    }
+
+    /// Forgets the peers lost near an exit that have stayed gone EXIT_GRACE_MS: they left
+    /// the world.
+    fn depart_through_exit(&mut self) {
+        let now = self.now().0;
+        let gone: Vec<AgentId> = self
+            .peers
+            .iter()
+            .filter(|(_, p)| !p.alive)
+            .filter(|(id, _)| {
+                self.peers
+                    .lost_for_ms(id.as_str(), now)
+                    .is_some_and(|ms| ms >= EXIT_GRACE_MS)
+            })
+            .map(|(id, _)| id.clone())
+            .filter(|id| self.near_exit(id))
+            .collect();
+        for id in gone {
+            tracing::info!(peer = %id, "peer left through the exit");
+            self.peers.depart(&id);
+        }
+    }
+
     async fn on_step_start(&mut self, s: StepStart, link: &Link) {
         self.report.steps = s.step;
+        self.depart_through_exit();
         self.pose = s.pose;
         self.history.push_back(s.pose);
         if self.history.len() > crate::peers::HISTORY_LEN {
@@ -1287,9 +1328,9 @@ impl Vehicle {
         let now = self.now().0;
         let my_step = s.step;
         let lockstep = self.lockstep;
-        // A lost peer's last pose is grown by how far it could have gone since; once that
-        // has held this vehicle for max_hold_steps, it is taken where it was last seen, so
-        // a vehicle never waits forever for a peer that is gone (§7.9).
+        // Held max_hold_steps for lost peers: one that said it parked is taken where it was
+        // (it keeps that promise), and one gone LOST_TRUST_MS for crashed (below), so a
+        // vehicle never waits forever for a peer that is gone (§7.9).
         let trust_lost = self.lost_holds >= self.fleet.world.max_hold_steps;
         let max_pose_age_ms = self.fleet.world.max_pose_age_ms;
         let max_latency_ms = self.fleet.world.max_latency_ms;
@@ -1298,46 +1339,62 @@ impl Vehicle {
         let me = self.id.as_str();
         let verdict =
             guard::check_step(&self.fleet.vehicle, &s.pose, &next, &self.peers, |id, p| {
-                // In lockstep a peer whose latest pose is older than the last step is not
-                // being stepped (the simulator no longer waits for it, though its token is
-                // alive): it cannot move, so it is where it announced. (A parked vehicle is
-                // still ticked and announces each step: it counts as standing, not as this.)
-                let standing = p.alive && lockstep && p.step.is_some_and(|ps| ps + 1 < my_step);
-                // Live, a peer parked for good is where it said, however late that came.
-                let parked = p.alive && !lockstep && p.parked;
-                let age = if standing || parked || (!p.alive && trust_lost) {
-                    Age::Steps(1)
-                } else {
-                    match (lockstep, p.step) {
-                        (true, Some(ps)) => Age::Steps(my_step.saturating_sub(ps) + 1),
-                        // Live: since it arrived, plus how late it came (its stamps
-                        // against the quickest seen; the clocks' offset cancels), plus the
-                        // transit delay every pose may share (`max_latency_ms`, the
-                        // site's configured bound), or the bound its clock exchanges
-                        // measure on its own link (how old the pose can be on both clocks'
-                        // readings, whatever their offset), whichever is less: one slow
-                        // link's latency bound is not every peer's. In lockstep a pose
-                        // without a step (a foreign node's) counts from its arrival only:
-                        // its stamps need not follow any clock.
-                        _ => Age::live(
-                            {
-                                let assumed = now.saturating_sub(p.received_ms)
-                                    + if lockstep { 0 } else { p.lateness_ms }
-                                    + max_latency_ms;
-                                match self.peers.pose_age_ms(id, now) {
-                                    Some(measured) if !lockstep => assumed.min(measured),
-                                    _ => assumed,
-                                }
-                            },
-                            step_ms,
-                            max_pose_age_ms,
-                        ),
-                    }
+                // How old its latest pose is at (`at_ms`, `at_step`) on my clock.
+                let age_at = |at_ms: u64, at_step: u64| match (lockstep, p.step) {
+                    (true, Some(ps)) => Age::Steps(at_step.saturating_sub(ps) + 1),
+                    // Live: since it arrived, plus how late it came (its stamps against
+                    // the quickest seen; the clocks' offset cancels), plus the transit delay
+                    // every pose may share (`max_latency_ms`, the site's configured bound),
+                    // or the bound its clock exchanges measure on its own link (how old the
+                    // pose can be on both clocks' readings, whatever their offset),
+                    // whichever is less: one slow link's latency bound is not every peer's.
+                    // In lockstep a pose without a step (a foreign node's) counts from its
+                    // arrival only: its stamps need not follow any clock.
+                    _ => Age::live(
+                        {
+                            let assumed = at_ms.saturating_sub(p.received_ms)
+                                + if lockstep { 0 } else { p.lateness_ms }
+                                + max_latency_ms;
+                            match self.peers.pose_age_ms(id, at_ms) {
+                                Some(measured) if !lockstep => assumed.min(measured),
+                                _ => assumed,
+                            }
+                        },
+                        step_ms,
+                        max_pose_age_ms,
+                    ),
                 };
-                // A lost peer may still be moving: its link has gone, not its wheels (and a
-                // router can drop a live token for a moment), and it agreed to nothing. Until
-                // it has held this vehicle max_hold_steps it may be anywhere within a step of
-                // where it was seen, grown by its age; then it is taken where it was.
+                // Lost, or its token back with no pose since (the poses it sent meanwhile
+                // were lost with the token), or in lockstep its pose lags the clock (the
+                // network lost its poses, or its agent is wedged): unseen since then.
+                let unseen = p.unseen_since(lockstep, my_step);
+                let lost = unseen.is_some();
+                // Live, a peer parked for good is where it said, however late that came.
+                let parked = !lost && !lockstep && p.parked;
+                // An unseen peer that said it parked keeps its promise: once it has held me
+                // max_hold_steps (grown by its age until then), it is where it was.
+                let parked_lost = lost && p.parked && trust_lost;
+                // Any other unseen peer may still be moving, its link gone, not its wheels (a
+                // router can drop live tokens and poses for a moment; measured, about 40 ms
+                // in `tests/tests/security.rs`), and so may I, seen from it: each of us keeps
+                // clear of everywhere the other could have gone since its last pose, uncapped,
+                // until it is heard from. Neither can take the other as standing, for the
+                // other may be standing only because my region held it. Unseen LOST_TRUST_MS
+                // and held max_hold_steps, it is taken for crashed (its robot stops with its
+                // last command): it may be anywhere it could have reached by the time it went
+                // unseen, and a step more.
+                let crashed = unseen.filter(|&(since_ms, _)| {
+                    !p.parked && trust_lost && now.saturating_sub(since_ms) >= LOST_TRUST_MS
+                });
+                let age = if parked || parked_lost {
+                    Age::Steps(1)
+                } else if let Some((since_ms, since_step)) = crashed {
+                    age_at(since_ms + step_ms, since_step + 1).untrusted()
+                } else if lost && !p.parked {
+                    age_at(now, my_step).untrusted()
+                } else {
+                    age_at(now, my_step)
+                };
                 // Live, the two sides see each other's poses at different times (a late link,
                 // or just the moment a car starts), so who is moving or standing is not known
                 // alike: only the negotiated order and the ids are, and only they decide.
@@ -1346,9 +1403,8 @@ impl Vehicle {
                 } else {
                     (guard::Activity::Moving, guard::Activity::Moving)
                 };
-                let mine = if p.alive {
-                    standing
-                        || parked
+                let mine = if !lost {
+                    parked
                         || guard::right_of_way(
                             mine_now,
                             theirs_now,
@@ -1357,7 +1413,7 @@ impl Vehicle {
                             id,
                         )
                 } else {
-                    trust_lost
+                    parked_lost
                 };
                 let rule = if mine {
                     guard::PeerRule::Stays
@@ -1390,7 +1446,10 @@ impl Vehicle {
             }
             Err(b) => {
                 tracing::info!(id = %self.id, step = s.step, %b, "holding");
-                let for_lost = self.peers.get(&b.peer).is_some_and(|p| !p.alive);
+                let for_lost = self
+                    .peers
+                    .get(&b.peer)
+                    .is_some_and(|p| p.unseen_since(self.lockstep, s.step).is_some());
                 let replans = self.method.replans_around_peers();
                 if replans && !for_lost && b.rule == guard::PeerRule::Stays {
                     // I have the way, but the peer stands in it (it waits for me where it

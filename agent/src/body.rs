@@ -12,7 +12,7 @@
 
 use cape_planner::geom::{Pose, VehicleParams};
 use cape_protocol::Motion;
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
 use tokio::sync::{mpsc, watch};
@@ -118,6 +118,10 @@ struct ClockState {
     next_seat: u64,
     /// While paused the clock stays at its step.
     paused: bool,
+    /// Where each named body stood at the start of each step it was handed, by name: the
+    /// ground truth a test measures the fleet's separation on (poses on the wire can be
+    /// lost or late; this cannot).
+    stood: BTreeMap<String, Vec<(u64, Pose)>>,
 }
 
 impl StepClock {
@@ -181,6 +185,12 @@ impl StepClock {
         self.shared.lock().seats.len()
     }
 
+    /// Where each body stood at the start of every step it was handed, by the name it
+    /// joined with, in step order.
+    pub fn stood(&self) -> BTreeMap<String, Vec<(u64, Pose)>> {
+        self.shared.lock().stood.clone()
+    }
+
     /// Keeps the clock at its step (bodies may join, and be commanded, but the next step
     /// does not start) until [`resume`](Self::resume).
     pub fn pause(&self) {
@@ -198,13 +208,14 @@ impl StepClock {
         }
     }
 
-    fn seat(&self) -> ClockSeat {
+    fn seat(&self, name: &str) -> ClockSeat {
         let mut st = self.shared.lock();
         let id = st.next_seat;
         st.next_seat += 1;
         st.seats.insert(id);
         ClockSeat {
             id,
+            name: name.to_string(),
             clock: self.clone(),
             steps: self.shared.step.subscribe(),
             last: 0,
@@ -236,6 +247,8 @@ impl ClockShared {
 #[derive(Debug)]
 struct ClockSeat {
     id: u64,
+    /// The body's name in [`StepClock::stood`].
+    name: String,
     clock: StepClock,
     steps: watch::Receiver<u64>,
     /// The last step handed to the body.
@@ -255,6 +268,15 @@ impl ClockSeat {
                 return Err(BodyError::ClockStopped);
             }
         }
+    }
+
+    /// Records where the body stands at the start of `step`.
+    fn stands(&self, step: u64, pose: Pose) {
+        let mut st = self.clock.shared.lock();
+        st.stood
+            .entry(self.name.clone())
+            .or_default()
+            .push((step, pose));
     }
 
     /// Marks this seat commanded for `step`; false when the clock has already left that
@@ -296,14 +318,15 @@ impl KinematicBody {
         }
     }
 
-    /// A body at `start` that steps on `clock`, with every other body on it.
-    pub fn on_clock(start: Pose, vehicle: &VehicleParams, clock: &StepClock) -> Self {
+    /// A body at `start` that steps on `clock`, with every other body on it; `name` is its
+    /// name in [`StepClock::stood`].
+    pub fn on_clock(start: Pose, vehicle: &VehicleParams, clock: &StepClock, name: &str) -> Self {
         KinematicBody {
             pose: start,
             target: None,
             step: 0,
             max_step: vehicle.max_step,
-            ticks: Ticks::Shared(clock.seat()),
+            ticks: Ticks::Shared(clock.seat(name)),
         }
     }
 
@@ -324,6 +347,9 @@ impl Body for KinematicBody {
         };
         if let Some(t) = self.target.take() {
             self.pose = t;
+        }
+        if let Ticks::Shared(seat) = &self.ticks {
+            seat.stands(step, self.pose);
         }
         self.step = step;
         Ok(StepStart {
@@ -604,7 +630,7 @@ mod tests {
     async fn on_a_shared_clock_a_command_too_late_for_its_step_is_dropped() {
         let v = VehicleParams::default();
         let clock = StepClock::start(Duration::from_millis(100));
-        let mut b = KinematicBody::on_clock(Pose::new(0.0, 0.0, 0.0), &v, &clock);
+        let mut b = KinematicBody::on_clock(Pose::new(0.0, 0.0, 0.0), &v, &clock, "car_1");
         let to = |x: f64| Motion::Waypoint {
             x,
             y: 0.0,

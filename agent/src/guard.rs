@@ -42,6 +42,11 @@ pub enum Age {
         /// Milliseconds per step.
         step_ms: u64,
     },
+    /// Lockstep: my step minus the step of the peer's pose, for a pose not trusted as where
+    /// the peer is (a lost peer that may still be on the clock: its link went, not its
+    /// wheels): grown by every step it could have made since, without the cap of
+    /// [`MAX_STALE_STEPS`].
+    UntrustedSteps(u64),
     /// Live: the pose is older than the fleet's `max_pose_age_ms`, so it is not trusted as
     /// where the peer is: the peer is grown by every step it could have made since and by
     /// the one it may be making now, without the cap of [`MAX_STALE_STEPS`].
@@ -63,9 +68,20 @@ impl Age {
         }
     }
 
-    /// True for [`Age::Untrusted`].
+    /// This age, not trusted as where the peer is, whatever it is: grown by every step the
+    /// peer could have made since, uncapped.
+    pub fn untrusted(self) -> Age {
+        match self {
+            Age::Steps(n) | Age::UntrustedSteps(n) => Age::UntrustedSteps(n),
+            Age::Millis { elapsed, step_ms } | Age::Untrusted { elapsed, step_ms } => {
+                Age::Untrusted { elapsed, step_ms }
+            }
+        }
+    }
+
+    /// True for [`Age::Untrusted`] and [`Age::UntrustedSteps`].
     pub fn is_untrusted(&self) -> bool {
-        matches!(self, Age::Untrusted { .. })
+        matches!(self, Age::Untrusted { .. } | Age::UntrustedSteps(_))
     }
 }
 
@@ -104,12 +120,18 @@ impl std::fmt::Display for Blocked {
             "runtime guard: the step would leave {:.0} to {}{how} (separation {:.0})",
             self.gap, self.peer, self.separation
         )?;
-        if let Age::Untrusted { elapsed, .. } = self.age {
-            write!(
+        match self.age {
+            Age::Untrusted { elapsed, .. } => write!(
                 f,
                 "; its pose is {:.1} s old, not trusted as where it is",
                 elapsed as f64 / 1000.0
-            )?;
+            )?,
+            Age::UntrustedSteps(n) => write!(
+                f,
+                "; its pose is {} steps old, not trusted as where it is",
+                n.saturating_sub(1)
+            )?,
+            Age::Steps(_) | Age::Millis { .. } => {}
         }
         Ok(())
     }
@@ -254,6 +276,7 @@ fn stale_growth(vehicle: &VehicleParams, age: Age) -> f64 {
     let steps = match age {
         // A pose from the step before mine is fresh: it is the latest there can be.
         Age::Steps(n) => (n.saturating_sub(1) as f64).min(MAX_STALE_STEPS),
+        Age::UntrustedSteps(n) => n.saturating_sub(1) as f64,
         // On its own clock a peer may be anywhere in its current step as well.
         Age::Millis { elapsed, step_ms } => elapsed as f64 / step_ms.max(1) as f64,
         Age::Untrusted { elapsed, step_ms } => elapsed as f64 / step_ms.max(1) as f64 + 1.0,

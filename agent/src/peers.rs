@@ -38,9 +38,39 @@ pub struct PeerState {
     /// False once its liveliness token is gone. A lost peer's last pose is kept: it is an
     /// obstacle until it is heard from again.
     pub alive: bool,
+    /// When its liveliness token went away (this agent's clock, ms, and its step then), if
+    /// no pose has come since: its token may be back (a router can drop and restore one),
+    /// but the poses sent meanwhile were lost with it, so its latest pose is not where it
+    /// stood.
+    pub lost_at: Option<(u64, u64)>,
     /// Its latest pose says it is parked at its goal for good
     /// ([`cape_protocol::Pose::parked`]).
     pub parked: bool,
+}
+
+impl PeerState {
+    /// Lost, or its token back with no pose since: its latest pose may not be where it is
+    /// or stands.
+    pub fn unseen(&self) -> bool {
+        !self.alive || self.lost_at.is_some()
+    }
+
+    /// Since when (this agent's clock, ms, and step) this peer has not been seen, if it is
+    /// [`unseen`](Self::unseen), or, in lockstep at step `my_step`, its latest pose is older
+    /// than the last step: every vehicle is stepped together, so a pose that lags is one the
+    /// network lost (or its agent is wedged), not a peer standing still.
+    pub fn unseen_since(&self, lockstep: bool, my_step: u64) -> Option<(u64, u64)> {
+        if let Some(at) = self.lost_at {
+            return Some(at);
+        }
+        if !self.alive {
+            return Some((self.received_ms, my_step));
+        }
+        match self.step {
+            Some(ps) if lockstep && ps + 1 < my_step => Some((self.received_ms, ps + 1)),
+            _ => None,
+        }
+    }
 }
 
 /// How late a peer's poses arrive, from its stamps, whatever its clock says.
@@ -226,6 +256,7 @@ impl PeerTable {
                 seq: msg.seq,
                 history: VecDeque::from([pose]),
                 alive: true,
+                lost_at: None,
                 parked: msg.parked,
             }),
             std::collections::btree_map::Entry::Occupied(o) => {
@@ -250,7 +281,11 @@ impl PeerTable {
                 s.lateness_ms = lateness_ms;
                 s.transit = transit;
                 s.seq = msg.seq;
-                s.alive = true;
+                // A pose does not bring back a lost peer (a late one can come after its
+                // token went): its token does, and then a pose makes it seen again.
+                if s.alive {
+                    s.lost_at = None;
+                }
                 s.parked = msg.parked;
                 s
             }
@@ -296,11 +331,18 @@ impl PeerTable {
         }
     }
 
-    /// Marks a peer lost (its liveliness token went away). Its last pose stays known.
-    pub fn on_lost(&mut self, id: &AgentId) {
+    /// Marks a peer lost at `now_ms`, in this agent's step `step` (its liveliness token went
+    /// away). Its last pose stays known.
+    pub fn on_lost(&mut self, id: &AgentId, now_ms: u64, step: u64) {
         if let Some(p) = self.peers.get_mut(id) {
+            p.lost_at.get_or_insert((now_ms, step));
             p.alive = false;
         }
+    }
+
+    /// How long ago (ms, at `now_ms`) this peer was lost; `None` once a pose has come since.
+    pub fn lost_for_ms(&self, id: &str, now_ms: u64) -> Option<u64> {
+        self.get(id)?.lost_at.map(|(t, _)| now_ms.saturating_sub(t))
     }
 
     /// The peer with this id.
@@ -416,9 +458,32 @@ mod tests {
         let mut t = PeerTable::new();
         t.on_pose(&msg("car_2", 1, 1, 10.0), 0).unwrap();
         let id = AgentId::new("car_2").unwrap();
-        t.on_lost(&id);
+        t.on_lost(&id, 100, 1);
         assert!(!t.get("car_2").unwrap().alive);
         assert_eq!(t.get("car_2").unwrap().pose.x, 10.0);
+        // Lost since the first loss: a repeated loss does not restart the count.
+        t.on_lost(&id, 150, 2);
+        assert_eq!(t.lost_for_ms("car_2", 400), Some(300));
+        // A late pose, its token still gone: still lost, at the newer pose.
+        t.on_pose(&msg("car_2", 2, 2, 11.0), 500).unwrap();
+        assert_eq!(t.lost_for_ms("car_2", 600), Some(500));
+        assert!(t.get("car_2").unwrap().unseen());
+        assert_eq!(t.get("car_2").unwrap().pose.x, 11.0);
+        // Its token back, but no pose since: the loss still counts.
+        t.on_alive(&id);
+        assert!(t.get("car_2").unwrap().alive);
+        assert_eq!(t.lost_for_ms("car_2", 800), Some(700));
+        // Then a pose: seen again.
+        t.on_pose(&msg("car_2", 3, 3, 12.0), 900).unwrap();
+        assert_eq!(t.lost_for_ms("car_2", 950), None);
+        assert!(!t.get("car_2").unwrap().unseen());
+        // In lockstep a pose that lags the clock is unseen since the step after it.
+        assert_eq!(t.get("car_2").unwrap().unseen_since(true, 4), None);
+        assert_eq!(
+            t.get("car_2").unwrap().unseen_since(true, 5),
+            Some((900, 4))
+        );
+        assert_eq!(t.get("car_2").unwrap().unseen_since(false, 5), None);
     }
 
     #[test]

@@ -5,7 +5,7 @@
 
 use cape_agent::body::StepClock;
 use cape_agent::{run_agent, AgentOptions, AgentReport, BodyKind, Method};
-use cape_planner::collision::footprint_gap;
+use cape_planner::collision::{footprint_gap, step_separation};
 use cape_planner::fleet::Fleet;
 use cape_planner::geom::{Footprint, Pose};
 use cape_protocol::{decode, keys, AgentId, FleetId, Key, KeyKind, SessionMsg};
@@ -146,7 +146,16 @@ impl Observer {
                             }
                             let gap = footprint_gap(&footprint, &pose, &footprint, op);
                             if gap <= 0.0 {
-                                eprintln!("contact: {id} at {pose:?} and {other} at {op:?}");
+                                let other_step = seen
+                                    .poses
+                                    .iter()
+                                    .rev()
+                                    .find(|q| q.id.as_str() == other.as_str())
+                                    .map(|q| (q.step, q.seq));
+                                eprintln!(
+                                    "contact: {id} at {pose:?} (step {:?} seq {}) and {other} at {op:?} (step, seq {other_step:?})",
+                                    p.step, p.seq
+                                );
                             }
                             if seen.min_gap.as_ref().is_none_or(|(g, _, _)| gap < *g) {
                                 seen.min_gap = Some((gap, id.to_string(), other.clone()));
@@ -388,7 +397,108 @@ impl Network {
 /// within one step).
 pub const TEST_STEP_DEADLINE: Duration = Duration::from_secs(30);
 
+/// Two vehicles' closest approach over a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Approach {
+    /// The smallest gap between their footprints (0: they touched).
+    pub gap: f64,
+    /// The two vehicles.
+    pub between: (String, String),
+    /// The step it happened in.
+    pub step: u64,
+    /// Where the two stood at the start of that step.
+    pub at: (Pose, Pose),
+    /// Where they stood at its end (none for the last step recorded).
+    pub to: Option<(Pose, Pose)>,
+}
+
+/// The closest approach of any two vehicles, from where each truly stood at the start of
+/// every step (`stood`, by vehicle: a test clock's [`StepClock::stood`]), swept through each
+/// step the two shared. A vehicle whose record ends stands where it was from then on (its
+/// agent was killed), unless it ended within two steps of one of `exits` (it left).
+pub fn closest_approach(
+    stood: &BTreeMap<String, Vec<(u64, Pose)>>,
+    footprint: &Footprint,
+    exits: &[Pose],
+    max_step: f64,
+) -> Option<Approach> {
+    let last = stood
+        .values()
+        .filter_map(|t| t.last())
+        .map(|(k, _)| *k)
+        .max()?;
+    // Each vehicle's pose at every step from its first to the end (None once it left).
+    let tracks: Vec<(&String, u64, Vec<Option<Pose>>)> = stood
+        .iter()
+        .filter_map(|(id, t)| {
+            let (first, _) = *t.first()?;
+            let (end, at_end) = *t.last()?;
+            let left = exits.iter().any(|e| e.distance(&at_end) <= 2.0 * max_step);
+            let mut poses = Vec::new();
+            let mut recorded = t.iter().peekable();
+            let mut current = None;
+            for k in first..=last {
+                while let Some((_, p)) = recorded.next_if(|(s, _)| *s <= k) {
+                    current = Some(*p);
+                }
+                poses.push(if left && k > end { None } else { current });
+            }
+            Some((id, first, poses))
+        })
+        .collect();
+    let at = |track: &(&String, u64, Vec<Option<Pose>>), k: u64| -> Option<Pose> {
+        let (_, first, poses) = track;
+        let i = usize::try_from(k.checked_sub(*first)?).ok()?;
+        poses.get(i).copied().flatten()
+    };
+    let mut closest: Option<Approach> = None;
+    for (i, a) in tracks.iter().enumerate() {
+        for b in &tracks[i + 1..] {
+            for k in a.1.max(b.1)..=last {
+                let (Some(a0), Some(b0)) = (at(a, k), at(b, k)) else {
+                    continue;
+                };
+                let to = at(a, k + 1).zip(at(b, k + 1));
+                let gap = match to {
+                    Some((a1, b1)) => step_separation(footprint, &a0, &a1, footprint, &b0, &b1),
+                    None => footprint_gap(footprint, &a0, footprint, &b0),
+                };
+                if closest.as_ref().is_none_or(|c| gap < c.gap) {
+                    closest = Some(Approach {
+                        gap,
+                        between: (a.0.clone(), b.0.clone()),
+                        step: k,
+                        at: (a0, b0),
+                        to,
+                    });
+                }
+            }
+        }
+    }
+    closest
+}
+
 impl InProcessFleet {
+    /// The closest approach of any two vehicles so far, from where the test clock's bodies
+    /// truly stood and moved (see [`closest_approach`]); the observer's
+    /// [`Seen::min_gap`] is from poses on the wire, which a network can lose or delay.
+    pub fn closest_approach(&self) -> Option<Approach> {
+        let exits: Vec<Pose> = self
+            .fleet
+            .map
+            .places
+            .iter()
+            .filter(|p| p.kind == cape_planner::map::PlaceKind::Exit)
+            .map(|p| p.pose)
+            .collect();
+        closest_approach(
+            &self.clock.stood(),
+            &self.fleet.vehicle.footprint,
+            &exits,
+            self.fleet.vehicle.max_step,
+        )
+    }
+
     /// The test clock's current step.
     pub fn step(&self) -> u64 {
         self.clock.step()

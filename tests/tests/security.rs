@@ -227,14 +227,17 @@ async fn robots_with_valid_credentials_join_and_negotiate() {
     }
     run.wait_for_goals(&["car_1", "car_2"], Duration::from_secs(300))
         .await;
-    let (opened, gap) = run.observer.with(|s| {
-        let opened = s
-            .sessions
-            .iter()
-            .any(|m| matches!(m, cape_protocol::SessionMsg::Open(_)));
+    let (opened, seen_gap) = run.observer.with(|s| {
+        // Any message of a round: the router can drop the operator's link for a moment (it
+        // reconnects), and the open may be what it missed.
+        let opened = !s.sessions.is_empty();
         (opened, s.min_gap.clone())
     });
+    // Measured where the bodies truly were: the router can drop poses on their way to the
+    // observer as it can to the vehicles.
+    let gap = run.closest_approach();
     let reports = run.stop().await;
+    eprintln!("closest approach: {gap:?}; from the poses the operator saw: {seen_gap:?}");
     assert!(opened, "the operator saw no negotiation");
     for robot in ["car_1", "car_2"] {
         assert!(
@@ -244,7 +247,7 @@ async fn robots_with_valid_credentials_join_and_negotiate() {
         );
     }
     assert!(
-        gap.as_ref().is_some_and(|(g, _, _)| *g > 0.0),
+        gap.as_ref().is_some_and(|a| a.gap > 0.0),
         "vehicles touched: {gap:?}"
     );
     Arc::try_unwrap(site).ok().unwrap().close().await;
