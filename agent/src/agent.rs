@@ -705,15 +705,19 @@ impl Vehicle {
         let now = self.now();
         match ev {
             Inbound::Pose(p) => {
-                let revived = self
-                    .peers
-                    .get(p.id.as_str())
-                    .is_some_and(|s| s.unseen_since(self.lockstep, self.report.steps).is_some());
+                // Revived: unseen before this pose, seen with it (a late pose of a peer whose
+                // token is gone does not count).
+                let (lockstep, step) = (self.lockstep, self.report.steps);
+                let unseen = |t: &PeerTable| {
+                    t.get(p.id.as_str())
+                        .is_some_and(|s| s.unseen_since(lockstep, step).is_some())
+                };
+                let was_unseen = unseen(&self.peers);
                 if let Err(why) = self.peers.on_pose(&p, now.0) {
                     tracing::debug!(peer = %p.id, ?why, "pose not taken");
                     return vec![];
                 }
-                if revived {
+                if was_unseen && !unseen(&self.peers) {
                     self.peer_revived(&p.id);
                 }
                 self.unplaced.remove(&p.id);
@@ -1380,16 +1384,13 @@ impl Vehicle {
                 // clear of everywhere the other could have gone since its last pose, uncapped,
                 // until it is heard from. Neither can take the other as standing, for the
                 // other may be standing only because my region held it. Unseen LOST_TRUST_MS
-                // and held max_hold_steps, it is taken for crashed (its robot stops with its
-                // last command): it may be anywhere it could have reached by the time it went
-                // unseen, and a step more.
-                let crashed = unseen.filter(|&(since_ms, _)| {
+                // and held max_hold_steps, it is taken for crashed, where it was last seen
+                // (an agent that stops leaves its robot holding, not on its last command).
+                let crashed = unseen.is_some_and(|(since_ms, _)| {
                     !p.parked && trust_lost && now.saturating_sub(since_ms) >= LOST_TRUST_MS
                 });
-                let age = if parked || parked_lost {
+                let age = if parked || parked_lost || crashed {
                     Age::Steps(1)
-                } else if let Some((since_ms, since_step)) = crashed {
-                    age_at(since_ms + step_ms, since_step + 1).untrusted()
                 } else if lost && !p.parked {
                     age_at(now, my_step).untrusted()
                 } else {
@@ -1413,7 +1414,7 @@ impl Vehicle {
                             id,
                         )
                 } else {
-                    parked_lost
+                    parked_lost || crashed
                 };
                 let rule = if mine {
                     guard::PeerRule::Stays

@@ -693,3 +693,62 @@ pub fn pose_key(fleet: &str, id: &str) -> String {
         &AgentId::new(id).expect("id"),
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const CAR: Footprint = Footprint {
+        length: 450.0,
+        width: 200.0,
+    };
+
+    fn track(poses: &[(u64, f64, f64)]) -> Vec<(u64, Pose)> {
+        poses
+            .iter()
+            .map(|&(k, x, y)| (k, Pose::new(x, y, 0.0)))
+            .collect()
+    }
+
+    #[test]
+    fn two_cars_that_pass_through_each_other_within_a_step_touched() {
+        // Apart at both ends of step 2 (500 between centres, then 500 the other way), but
+        // they swap places through it.
+        let stood = BTreeMap::from([
+            (
+                "a".to_string(),
+                track(&[(1, 0.0, 0.0), (2, 0.0, 0.0), (3, 1000.0, 0.0)]),
+            ),
+            (
+                "b".to_string(),
+                track(&[(1, 1000.0, 0.0), (2, 1000.0, 0.0), (3, 0.0, 0.0)]),
+            ),
+        ]);
+        let a = closest_approach(&stood, &CAR, &[], 1000.0).expect("two tracks");
+        assert_eq!(a.gap, 0.0, "{a:?}");
+        assert_eq!(a.step, 2);
+        assert_eq!(a.between, ("a".to_string(), "b".to_string()));
+    }
+
+    #[test]
+    fn a_vehicle_whose_record_ends_stands_there_unless_it_left_by_the_exit() {
+        // b's record ends at step 2 at x = 1000; a drives through where it stood.
+        let a = track(&[
+            (1, 0.0, 0.0),
+            (2, 0.0, 0.0),
+            (3, 300.0, 0.0),
+            (4, 600.0, 0.0),
+            (5, 900.0, 0.0),
+        ]);
+        let b = track(&[(1, 1000.0, 0.0), (2, 1000.0, 0.0)]);
+        let stood = BTreeMap::from([("a".to_string(), a), ("b".to_string(), b)]);
+        let killed = closest_approach(&stood, &CAR, &[], 300.0).expect("two tracks");
+        assert_eq!(killed.gap, 0.0, "{killed:?}");
+        assert!(killed.step >= 3, "{killed:?}");
+        // With the exit where b ended, b left the world: a only came within 550 of it.
+        let exit = Pose::new(1000.0, 0.0, 0.0);
+        let left = closest_approach(&stood, &CAR, &[exit], 300.0).expect("two tracks");
+        assert!((left.gap - 550.0).abs() < 1.0, "{left:?}");
+        assert_eq!(left.step, 1);
+    }
+}
