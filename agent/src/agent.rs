@@ -207,6 +207,9 @@ const LOST_TRUST_MS: u64 = 3_000;
 /// Lost this long (ms) within two steps of an exit, a peer has left the world through it.
 const EXIT_GRACE_MS: u64 = 500;
 
+/// In lockstep, lost this many steps within two steps of an exit, a peer has left the world.
+const EXIT_GRACE_STEPS: u64 = 2;
+
 /// How long, in lockstep, the agent waits for its live peers' poses of a step before it
 /// decides without them.
 const POSE_BARRIER: Duration = Duration::from_millis(10_000);
@@ -1082,18 +1085,23 @@ impl Vehicle {
         })
     }
 
-    /// Forgets the peers lost near an exit that have stayed gone EXIT_GRACE_MS: they left
-    /// the world.
+    /// Forgets the peers lost near an exit that have stayed gone EXIT_GRACE_MS (in lockstep
+    /// EXIT_GRACE_STEPS: a wall-clock wait would make the episode depend on the machine's
+    /// speed): they left the world.
     fn depart_through_exit(&mut self) {
-        let now = self.now().0;
+        let (now, step, lockstep) = (self.now().0, self.report.steps, self.lockstep);
         let gone: Vec<AgentId> = self
             .peers
             .iter()
             .filter(|(_, p)| !p.alive)
-            .filter(|(id, _)| {
-                self.peers
-                    .lost_for_ms(id.as_str(), now)
-                    .is_some_and(|ms| ms >= EXIT_GRACE_MS)
+            .filter(|(_, p)| {
+                p.lost_at.is_some_and(|(ms, at_step)| {
+                    if lockstep {
+                        step.saturating_sub(at_step) >= EXIT_GRACE_STEPS
+                    } else {
+                        now.saturating_sub(ms) >= EXIT_GRACE_MS
+                    }
+                })
             })
             .map(|(id, _)| id.clone())
             .filter(|id| self.near_exit(id))
