@@ -204,12 +204,6 @@ const LOST_REPLAN_HOLDS: u32 = 3;
 /// `tests/tests/security.rs`).
 const LOST_TRUST_MS: u64 = 3_000;
 
-/// Lost this long (ms) within two steps of an exit, a peer has left the world through it.
-const EXIT_GRACE_MS: u64 = 500;
-
-/// In lockstep, lost this many steps within two steps of an exit, a peer has left the world.
-const EXIT_GRACE_STEPS: u64 = 2;
-
 /// How long, in lockstep, the agent waits for its live peers' poses of a step before it
 /// decides without them.
 const POSE_BARRIER: Duration = Duration::from_millis(10_000);
@@ -746,13 +740,13 @@ impl Vehicle {
             }
             Inbound::Lost(id) => {
                 self.peers.on_lost(&id, now.0, self.report.steps);
-                // Near the exit it may have left the world (its last pose may be a step
-                // short of the exit: the token can overtake the final pose); it is taken to
-                // have left once it stays gone EXIT_GRACE_MS (`depart_through_exit`), not at
-                // once: a router can drop a live token for a moment, and a vehicle merely
-                // driving past the exit must not drop out of the guard.
-                let near_exit = self.near_exit(&id);
-                tracing::info!(peer = %id, near_exit, "peer lost");
+                // At the exit it left the world; anywhere else (however near the exit: a router
+                // can drop a live token for a moment) it is lost, and may still be moving.
+                let left = self.at_exit(&id);
+                tracing::info!(peer = %id, left, "peer lost");
+                if left {
+                    self.peers.depart(&id);
+                }
                 if self.lockstep {
                     // Told to the negotiator with the rest of the step, at the barrier.
                     self.step_gone.push(id);
@@ -1073,43 +1067,53 @@ impl Vehicle {
         });
     }
 
-    /// Is this peer's latest pose within two steps of an exit?
-    fn near_exit(&self, id: &AgentId) -> bool {
-        let near = 2.0 * self.fleet.vehicle.max_step;
+    /// Is this peer's latest pose at an exit (as arrival is judged: within 1 and 1°)? A
+    /// vehicle that leaves announces its pose there before its token goes; one that only
+    /// drives past the exit is never exactly on its pose.
+    fn at_exit(&self, id: &AgentId) -> bool {
         self.peers.get(id.as_str()).is_some_and(|p| {
-            self.fleet
-                .map
-                .places
-                .iter()
-                .any(|pl| pl.kind == PlaceKind::Exit && pl.pose.distance(&p.pose) <= near)
+            self.fleet.map.places.iter().any(|pl| {
+                pl.kind == PlaceKind::Exit
+                    && pl.pose.distance(&p.pose) < 1.0
+                    && cape_planner::geom::angle_diff_deg(pl.pose.theta, p.pose.theta).abs() < 1.0
+            })
         })
     }
 
-    /// Forgets the peers lost near an exit that have stayed gone EXIT_GRACE_MS (in lockstep
-    /// EXIT_GRACE_STEPS: a wall-clock wait would make the episode depend on the machine's
-    /// speed): they left the world.
+    /// Forgets the lost peers whose latest pose is at an exit: they left the world. (Checked
+    /// each step too: the token can overtake the final pose, which comes late.)
     fn depart_through_exit(&mut self) {
-        let (now, step, lockstep) = (self.now().0, self.report.steps, self.lockstep);
         let gone: Vec<AgentId> = self
             .peers
             .iter()
             .filter(|(_, p)| !p.alive)
-            .filter(|(_, p)| {
-                p.lost_at.is_some_and(|(ms, at_step)| {
-                    if lockstep {
-                        step.saturating_sub(at_step) >= EXIT_GRACE_STEPS
-                    } else {
-                        now.saturating_sub(ms) >= EXIT_GRACE_MS
-                    }
-                })
-            })
             .map(|(id, _)| id.clone())
-            .filter(|id| self.near_exit(id))
+            .filter(|id| self.at_exit(id))
             .collect();
         for id in gone {
             tracing::info!(peer = %id, "peer left through the exit");
             self.peers.depart(&id);
         }
+    }
+
+    /// Announces this step's pose.
+    async fn announce(&mut self, s: &StepStart, link: &Link) -> cape_protocol::Pose {
+        let msg = cape_protocol::Pose::new(
+            self.id.clone(),
+            self.pose_seq.next_seq(),
+            s.pose.x,
+            s.pose.y,
+            s.pose.theta,
+        )
+        .at_step(s.step)
+        .stamped(unix_ms())
+        .parked_for_good(self.parked());
+        if let Err(e) = link.publish_pose(&msg).await {
+            tracing::warn!(error = %e, "publishing the pose");
+        }
+        self.announced_at = Some(Instant::now());
+        self.announced = Some(msg.clone());
+        msg
     }
 
     async fn on_step_start(&mut self, s: StepStart, link: &Link) {
@@ -1122,6 +1126,9 @@ impl Vehicle {
         }
         match s.status {
             Some(VehicleStatus::Exited) => {
+                // Its last pose, at the exit, before its token goes: peers that lose it there
+                // know it left the world (lost anywhere else, it may still be moving).
+                self.announce(&s, link).await;
                 self.report.outcome = Outcome::Exited;
                 self.done = true;
                 return;
@@ -1152,21 +1159,7 @@ impl Vehicle {
             let members = vec![self.id.to_string()];
             self.start_round(None, vec![], members, self.rounds);
         }
-        let msg = cape_protocol::Pose::new(
-            self.id.clone(),
-            self.pose_seq.next_seq(),
-            s.pose.x,
-            s.pose.y,
-            s.pose.theta,
-        )
-        .at_step(s.step)
-        .stamped(unix_ms())
-        .parked_for_good(self.parked());
-        if let Err(e) = link.publish_pose(&msg).await {
-            tracing::warn!(error = %e, "publishing the pose");
-        }
-        self.announced_at = Some(Instant::now());
-        self.announced = Some(msg.clone());
+        let msg = self.announce(&s, link).await;
         if self.method.negotiates() {
             if self.lockstep {
                 self.step_poses.insert(self.id.clone(), msg);
