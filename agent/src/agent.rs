@@ -1344,9 +1344,9 @@ impl Vehicle {
         let me = self.id.as_str();
         let verdict =
             guard::check_step(&self.fleet.vehicle, &s.pose, &next, &self.peers, |id, p| {
-                // How old its latest pose is at (`at_ms`, `at_step`) on my clock.
-                let age_at = |at_ms: u64, at_step: u64| match (lockstep, p.step) {
-                    (true, Some(ps)) => Age::Steps(at_step.saturating_sub(ps) + 1),
+                // How old its latest pose is.
+                let seen_age = match (lockstep, p.step) {
+                    (true, Some(ps)) => Age::Steps(my_step.saturating_sub(ps) + 1),
                     // Live: since it arrived, plus how late it came (its stamps against
                     // the quickest seen; the clocks' offset cancels), plus the transit delay
                     // every pose may share (`max_latency_ms`, the site's configured bound),
@@ -1357,10 +1357,10 @@ impl Vehicle {
                     // arrival only: its stamps need not follow any clock.
                     _ => Age::live(
                         {
-                            let assumed = at_ms.saturating_sub(p.received_ms)
+                            let assumed = now.saturating_sub(p.received_ms)
                                 + if lockstep { 0 } else { p.lateness_ms }
                                 + max_latency_ms;
-                            match self.peers.pose_age_ms(id, at_ms) {
+                            match self.peers.pose_age_ms(id, now) {
                                 Some(measured) if !lockstep => assumed.min(measured),
                                 _ => assumed,
                             }
@@ -1393,9 +1393,9 @@ impl Vehicle {
                 let age = if parked || parked_lost || crashed {
                     Age::Steps(1)
                 } else if lost && !p.parked {
-                    age_at(now, my_step).untrusted()
+                    seen_age.untrusted()
                 } else {
-                    age_at(now, my_step)
+                    seen_age
                 };
                 // Live, the two sides see each other's poses at different times (a late link,
                 // or just the moment a car starts), so who is moving or standing is not known
