@@ -340,11 +340,6 @@ impl PeerTable {
         }
     }
 
-    /// How long ago (ms, at `now_ms`) this peer was lost; `None` once a pose has come since.
-    pub fn lost_for_ms(&self, id: &str, now_ms: u64) -> Option<u64> {
-        self.get(id)?.lost_at.map(|(t, _)| now_ms.saturating_sub(t))
-    }
-
     /// The peer with this id.
     pub fn get(&self, id: &str) -> Option<&PeerState> {
         self.peers
@@ -455,6 +450,7 @@ mod tests {
 
     #[test]
     fn lost_peer_keeps_its_pose() {
+        let lost_ms = |t: &PeerTable| t.get("car_2").unwrap().lost_at.map(|(ms, _)| ms);
         let mut t = PeerTable::new();
         t.on_pose(&msg("car_2", 1, 1, 10.0), 0).unwrap();
         let id = AgentId::new("car_2").unwrap();
@@ -463,19 +459,19 @@ mod tests {
         assert_eq!(t.get("car_2").unwrap().pose.x, 10.0);
         // Lost since the first loss: a repeated loss does not restart the count.
         t.on_lost(&id, 150, 2);
-        assert_eq!(t.lost_for_ms("car_2", 400), Some(300));
+        assert_eq!(lost_ms(&t), Some(100));
         // A late pose, its token still gone: still lost, at the newer pose.
         t.on_pose(&msg("car_2", 2, 2, 11.0), 500).unwrap();
-        assert_eq!(t.lost_for_ms("car_2", 600), Some(500));
+        assert_eq!(lost_ms(&t), Some(100));
         assert!(t.get("car_2").unwrap().unseen());
         assert_eq!(t.get("car_2").unwrap().pose.x, 11.0);
         // Its token back, but no pose since: the loss still counts.
         t.on_alive(&id);
         assert!(t.get("car_2").unwrap().alive);
-        assert_eq!(t.lost_for_ms("car_2", 800), Some(700));
+        assert_eq!(lost_ms(&t), Some(100));
         // Then a pose: seen again.
         t.on_pose(&msg("car_2", 3, 3, 12.0), 900).unwrap();
-        assert_eq!(t.lost_for_ms("car_2", 950), None);
+        assert_eq!(lost_ms(&t), None);
         assert!(!t.get("car_2").unwrap().unseen());
         // In lockstep a pose that lags the clock is unseen since the step after it.
         assert_eq!(t.get("car_2").unwrap().unseen_since(true, 4), None);

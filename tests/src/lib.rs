@@ -397,6 +397,17 @@ impl Network {
 /// within one step).
 pub const TEST_STEP_DEADLINE: Duration = Duration::from_secs(30);
 
+/// The poses of the fleet map's exits.
+fn exit_poses(fleet: &Fleet) -> Vec<Pose> {
+    fleet
+        .map
+        .places
+        .iter()
+        .filter(|p| p.kind == cape_planner::map::PlaceKind::Exit)
+        .map(|p| p.pose)
+        .collect()
+}
+
 /// Two vehicles' closest approach over a run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Approach {
@@ -483,18 +494,10 @@ impl InProcessFleet {
     /// truly stood and moved (see [`closest_approach`]); the observer's
     /// [`Seen::min_gap`] is from poses on the wire, which a network can lose or delay.
     pub fn closest_approach(&self) -> Option<Approach> {
-        let exits: Vec<Pose> = self
-            .fleet
-            .map
-            .places
-            .iter()
-            .filter(|p| p.kind == cape_planner::map::PlaceKind::Exit)
-            .map(|p| p.pose)
-            .collect();
         closest_approach(
             &self.clock.stood(),
             &self.fleet.vehicle.footprint,
-            &exits,
+            &exit_poses(&self.fleet),
             self.fleet.vehicle.max_step,
         )
     }
@@ -552,13 +555,7 @@ impl InProcessFleet {
             endpoints,
             session_for,
         } = network;
-        let exits = fleet
-            .map
-            .places
-            .iter()
-            .filter(|p| p.kind == cape_planner::map::PlaceKind::Exit)
-            .map(|p| p.pose)
-            .collect();
+        let exits = exit_poses(&fleet);
         let observer = Observer::new(
             &hub,
             &fleet.name,
