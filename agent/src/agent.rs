@@ -1096,6 +1096,20 @@ impl Vehicle {
         }
     }
 
+    /// The known peers my latest rounds let go before me, in id order, as my poses declare
+    /// them: the guard's negotiated right of way is what both poses of a pair declare.
+    fn yields_to(&self) -> Vec<AgentId> {
+        let mut ids: Vec<AgentId> = self
+            .first_by_round
+            .iter()
+            .filter(|(id, me_first)| !**me_first && self.peers.get(id.as_str()).is_some())
+            .filter_map(|(id, _)| AgentId::new(id.as_str()).ok())
+            .collect();
+        ids.sort();
+        ids.truncate(cape_protocol::MAX_YIELDS);
+        ids
+    }
+
     /// Announces this step's pose.
     async fn announce(&mut self, s: &StepStart, link: &Link) -> cape_protocol::Pose {
         let msg = cape_protocol::Pose::new(
@@ -1107,7 +1121,8 @@ impl Vehicle {
         )
         .at_step(s.step)
         .stamped(unix_ms())
-        .parked_for_good(self.parked());
+        .parked_for_good(self.parked())
+        .yielding_to(self.yields_to());
         if let Err(e) = link.publish_pose(&msg).await {
             tracing::warn!(error = %e, "publishing the pose");
         }
@@ -1342,6 +1357,8 @@ impl Vehicle {
         let map = &self.fleet.map;
         let my_activity = guard::activity(self.history.iter(), map);
         let me = self.id.as_str();
+        // What my pose of this step declared, as my peers read it (not the rounds since).
+        let i_yield_to: &[AgentId] = self.announced.as_ref().map_or(&[], |a| &a.yields_to);
         let verdict =
             guard::check_step(&self.fleet.vehicle, &s.pose, &next, &self.peers, |id, p| {
                 // How old its latest pose is.
@@ -1405,15 +1422,20 @@ impl Vehicle {
                 } else {
                     (guard::Activity::Moving, guard::Activity::Moving)
                 };
+                // The negotiated order is what both poses declare, not what I make of the
+                // last round: a round whose end one of us missed gives each a different one.
+                let by_round = guard::declared_order(
+                    i_yield_to.iter().any(|y| y.as_str() == id),
+                    p.yields_to.iter().any(|y| y.as_str() == me),
+                );
+                // In lockstep the peer decides from its pose of this step, which I must have
+                // too to decide alike: without it (it came late, or the network lost it) I
+                // cannot tell what it will do, and keep clear of all it can do.
+                let decides_alike = !lockstep || p.step == Some(my_step);
                 let mine = if !lost {
                     parked
-                        || guard::right_of_way(
-                            mine_now,
-                            theirs_now,
-                            self.first_by_round.get(id).copied(),
-                            me,
-                            id,
-                        )
+                        || (decides_alike
+                            && guard::right_of_way(mine_now, theirs_now, by_round, me, id))
                 } else {
                     parked_lost || crashed
                 };

@@ -253,11 +253,11 @@ pub fn activity<'a>(history: impl DoubleEndedIterator<Item = &'a Pose>, map: &Ma
 }
 
 /// Does `a` have the right of way over `b`? Identical on both sides, as long as they see the
-/// same poses and share the negotiated order: a vehicle in motion goes before one standing,
-/// and one standing in the aisle before one standing in a bay (a parked car never blocks
-/// traffic, and one pulling out waits for a gap; a car held beside a parked one may pass it);
-/// otherwise the earlier of the two in the priority order of their latest negotiation round
-/// (`a_first_by_round`), or, if they never negotiated, the smaller id.
+/// same poses: a vehicle in motion goes before one standing, and one standing in the aisle
+/// before one standing in a bay (a parked car never blocks traffic, and one pulling out waits
+/// for a gap; a car held beside a parked one may pass it); otherwise the one their
+/// negotiation let go first (`a_first_by_round`, from [`declared_order`]), or, if their poses
+/// declare no order, the smaller id.
 pub fn right_of_way(
     a_activity: Activity,
     b_activity: Activity,
@@ -269,6 +269,22 @@ pub fn right_of_way(
         return a_activity > b_activity;
     }
     a_first_by_round.unwrap_or(a < b)
+}
+
+/// The order the pair's poses declare ([`cape_protocol::Pose::yields_to`]): `Some(true)` when
+/// `b` yields to `a` and `a` not to `b`, `Some(false)` the other way round, `None` when both
+/// or neither yield.
+///
+/// Both sides read it from the same two poses, so they agree even when one of them missed
+/// the end of a round (a link that dropped its last utterance leaves each side with a
+/// different go order; each may then believe it goes first). A pair whose declarations
+/// conflict falls back to the ids, which both sides know alike.
+pub fn declared_order(a_yields_to_b: bool, b_yields_to_a: bool) -> Option<bool> {
+    match (a_yields_to_b, b_yields_to_a) {
+        (false, true) => Some(true),
+        (true, false) => Some(false),
+        _ => None,
+    }
 }
 
 /// How far a peer could have moved unseen, map units.
@@ -476,6 +492,23 @@ mod tests {
         assert!(right_of_way(Moving, Parked, None, "car_2", "car_1"));
     }
 
+    #[test]
+    fn the_declared_order_is_the_one_both_poses_agree_on() {
+        assert_eq!(declared_order(false, true), Some(true));
+        assert_eq!(declared_order(true, false), Some(false));
+        // A round only one side completed: each believes it goes first, or each that the
+        // other does. Neither order is shared, so the ids decide.
+        assert_eq!(declared_order(false, false), None);
+        assert_eq!(declared_order(true, true), None);
+        assert!(right_of_way(
+            Activity::Moving,
+            Activity::Moving,
+            declared_order(false, false),
+            "car_1",
+            "car_2"
+        ));
+    }
+
     /// A step from `p` of up to `max_step`, with any turn.
     fn step_from(p: Pose, (dx, dy, dtheta): (f64, f64, f64), max_step: f64) -> Pose {
         let d = dx.hypot(dy);
@@ -488,6 +521,24 @@ mod tests {
             max_global_rejects: 1_000_000,
             ..ProptestConfig::default()
         })]
+
+        /// Two vehicles that read the same two poses (their activities, and what each
+        /// declares it yields to) give the way to exactly one of them, whatever each
+        /// privately believes the last round said.
+        #[test]
+        fn exactly_one_of_a_pair_has_the_right_of_way(
+            a_act in 0..3u8,
+            b_act in 0..3u8,
+            a_yields in any::<bool>(),
+            b_yields in any::<bool>(),
+            a_first_id in any::<bool>(),
+        ) {
+            let act = |n: u8| [Activity::Parked, Activity::Standing, Activity::Moving][n as usize];
+            let (a, b) = if a_first_id { ("car_1", "car_2") } else { ("car_2", "car_1") };
+            let a_has = right_of_way(act(a_act), act(b_act), declared_order(a_yields, b_yields), a, b);
+            let b_has = right_of_way(act(b_act), act(a_act), declared_order(b_yields, a_yields), b, a);
+            prop_assert!(a_has != b_has);
+        }
 
         /// Whatever the two do, a pair whose steps both pass the guard (the one with the
         /// right of way taking the other where it is, the other keeping clear of everywhere

@@ -46,6 +46,8 @@ pub struct PeerState {
     /// Its latest pose says it is parked at its goal for good
     /// ([`cape_protocol::Pose::parked`]).
     pub parked: bool,
+    /// The peers its latest pose says it yields to ([`cape_protocol::Pose::yields_to`]).
+    pub yields_to: Vec<AgentId>,
 }
 
 impl PeerState {
@@ -258,6 +260,7 @@ impl PeerTable {
                 alive: true,
                 lost_at: None,
                 parked: msg.parked,
+                yields_to: msg.yields_to.clone(),
             }),
             std::collections::btree_map::Entry::Occupied(o) => {
                 let s = o.into_mut();
@@ -287,6 +290,7 @@ impl PeerTable {
                     s.lost_at = None;
                 }
                 s.parked = msg.parked;
+                s.yields_to.clone_from(&msg.yields_to);
                 s
             }
         };
@@ -378,6 +382,21 @@ mod tests {
 
     fn msg(id: &str, seq: u64, step: u64, x: f64) -> cape_protocol::Pose {
         cape_protocol::Pose::new(AgentId::new(id).unwrap(), seq, x, 100.0, 0.0).at_step(step)
+    }
+
+    #[test]
+    fn a_peer_yields_to_what_its_latest_pose_declares() {
+        let mut t = PeerTable::new();
+        let car_1 = AgentId::new("car_1").unwrap();
+        t.on_pose(
+            &msg("car_2", 1, 1, 0.0).yielding_to(vec![car_1.clone()]),
+            10,
+        )
+        .unwrap();
+        assert_eq!(t.get("car_2").unwrap().yields_to, vec![car_1]);
+        // The next round let car_2 go first: its next pose no longer yields.
+        t.on_pose(&msg("car_2", 2, 2, 0.0), 20).unwrap();
+        assert!(t.get("car_2").unwrap().yields_to.is_empty());
     }
 
     #[test]

@@ -28,6 +28,7 @@ pub const MAX_TURN_MS: u64 = 60_000;
 /// | `x`, `y` | f64 | position, map frame (origin top-left, +y down), map units |
 /// | `theta` | f64 | heading, degrees, 0° = +x, +90° = +y, in (-180, 180] |
 /// | `parked` | bool, optional | `true`: parked at its goal, it will not move again (default `false`) |
+/// | `yields_to` | array of ids, optional | the peers its latest negotiated rounds let go before it (default none; at most [`MAX_YIELDS`]) |
 ///
 /// ```
 /// use cape_protocol::{decode, encode, Pose};
@@ -62,7 +63,15 @@ pub struct Pose {
     /// that lets a peer take it exactly where it is, however late its poses come.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub parked: bool,
+    /// The peers the sender's latest negotiated rounds let go before it. A pair's right of
+    /// way by negotiation is what both of its poses declare, so both sides read it alike
+    /// even when one of them missed the end of a round.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub yields_to: Vec<AgentId>,
 }
+
+/// Most peers one pose may declare it yields to ([`Pose::yields_to`]).
+pub const MAX_YIELDS: usize = 64;
 
 impl Pose {
     /// A pose with neither `step` nor `stamp_ms`.
@@ -77,7 +86,14 @@ impl Pose {
             y,
             theta,
             parked: false,
+            yields_to: Vec::new(),
         }
+    }
+
+    /// The same pose, declaring that the sender yields to `peers` (see [`Pose::yields_to`]).
+    pub fn yielding_to(mut self, peers: Vec<AgentId>) -> Self {
+        self.yields_to = peers;
+        self
     }
 
     /// The same pose, marked parked for good when `parked` (see [`Pose::parked`]).
@@ -113,6 +129,15 @@ impl Message for Pose {
     }
     fn key_id(&self) -> Option<&str> {
         Some(self.id.as_str())
+    }
+    fn validate(&self) -> Result<(), String> {
+        if self.yields_to.len() > MAX_YIELDS {
+            return Err(format!(
+                "`yields_to` has {} entries; at most {MAX_YIELDS} are allowed",
+                self.yields_to.len()
+            ));
+        }
+        Ok(())
     }
 }
 

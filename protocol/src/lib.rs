@@ -102,7 +102,7 @@ pub mod sim_to_agent;
 
 pub use agent_to_agent::{
     ClockEcho, ClockSync, CloseReason, Pose, SessionClose, SessionMsg, SessionOpen, Utterance,
-    MAX_MEMBERS, MAX_TURN_MS,
+    MAX_MEMBERS, MAX_TURN_MS, MAX_YIELDS,
 };
 pub use agent_to_observer::{Backends, Decision, HeardUtterance, InferredGoal, StepBackend};
 pub use agent_to_sim::{Command, Motion};

@@ -267,6 +267,37 @@ fn invalid_texts() {
 }
 
 #[test]
+fn a_pose_declares_at_most_max_yields_peers() {
+    let ids = |n: usize| -> String {
+        (0..n)
+            .map(|i| format!("\"car_{i}\""))
+            .collect::<Vec<_>>()
+            .join(",")
+    };
+    let pose = |n: usize| {
+        format!(
+            r#"{{"v":1,"id":"car_1","seq":3,"step":2,"x":1.0,"y":2.0,"theta":0.0,"yields_to":[{}]}}"#,
+            ids(n)
+        )
+    };
+    let ok: Pose = decode(pose(cape_protocol::MAX_YIELDS).as_bytes(), Some("car_1")).unwrap();
+    assert_eq!(ok.yields_to.len(), cape_protocol::MAX_YIELDS);
+    assert_eq!(ok.yields_to[1], id("car_1"));
+    let too_many = pose(cape_protocol::MAX_YIELDS + 1);
+    assert!(
+        matches!(decode::<Pose>(too_many.as_bytes(), Some("car_1")), Err(DecodeError::Invalid(m)) if m.contains("`yields_to`"))
+    );
+    let bad_id =
+        r#"{"v":1,"id":"car_1","seq":3,"x":1.0,"y":2.0,"theta":0.0,"yields_to":["car/2"]}"#;
+    assert!(decode::<Pose>(bad_id.as_bytes(), Some("car_1")).is_err());
+    // Without the field a pose yields to no one, and says nothing of it on the wire.
+    let plain = Pose::new(id("car_1"), 3, 1.0, 2.0, 0.0);
+    assert!(!String::from_utf8(encode(&plain))
+        .unwrap()
+        .contains("yields_to"));
+}
+
+#[test]
 fn errors_read_well() {
     assert_eq!(
         DecodeError::SpoofedSender {
@@ -343,8 +374,10 @@ proptest! {
         step in proptest::option::of(any::<u64>()),
         stamp in proptest::option::of(any::<u64>()),
         x in -1e9f64..1e9, y in -1e9f64..1e9, theta in -180f64..180.0,
+        yields in proptest::collection::vec(0u8..100, 0..5),
     ) {
-        let mut p = Pose::new(id("car_1"), seq, x, y, theta);
+        let mut p = Pose::new(id("car_1"), seq, x, y, theta)
+            .yielding_to(yields.iter().map(|n| id(&format!("car_{n}"))).collect());
         p.step = step;
         p.stamp_ms = stamp;
         let back: Pose = decode(&encode(&p), Some("car_1")).unwrap();

@@ -69,6 +69,14 @@ fn pose_parked() {
 }
 
 #[test]
+fn pose_yielding() {
+    let p = Pose::new(id("car_2"), 57, 2356.9, 890.3, -178.0)
+        .at_step(57)
+        .yielding_to(vec![id("car_1")]);
+    check("pose_yielding", &p, Some("car_2"));
+}
+
+#[test]
 fn clock_ping_and_answer() {
     let ping = ClockSync::ping(id("car_1"), 4, 5_120, 1_733_990_400_123);
     check("clock_ping", &ping, Some("car_1"));
@@ -279,6 +287,7 @@ fn every_golden_file_is_checked() {
             "pose.json",
             "pose_live.json",
             "pose_parked.json",
+            "pose_yielding.json",
             "session_close.json",
             "session_close_superseded.json",
             "session_open.json",
