@@ -128,6 +128,8 @@ pub struct AgentReport {
     pub moved: u64,
     /// Steps the runtime guard held it.
     pub guard_holds: u64,
+    /// Live, as a client: steps it held because its session had lost its router.
+    pub cut_off_holds: u64,
     /// Negotiation rounds completed.
     pub negotiations: u32,
     /// Wall time of each CaPE round, milliseconds.
@@ -199,9 +201,11 @@ const BLOCKED_REPLAN_HOLDS: u32 = 3;
 const LOST_REPLAN_HOLDS: u32 = 3;
 
 /// Lost this long (ms, and held `max_hold_steps` for lost peers), a peer that did not say it
-/// parked is taken for crashed rather than cut off for a moment: a router that drops and
-/// restores live tokens does so for tens of milliseconds (measured: about 40 ms in
-/// `tests/tests/security.rs`).
+/// parked is taken for stopped rather than cut off for a moment: a link that drops and comes
+/// back does so within a second or so. Live, it is then taken to stand somewhere it could
+/// have reached by this long after its token went ([`guard::Age::stopped_by`]): an agent that
+/// crashes leaves its robot holding, and one cut off from its router holds once its session
+/// sees the router go, which is when the router sees it go (the lease is the same both ways).
 const LOST_TRUST_MS: u64 = 3_000;
 
 /// How long, in lockstep, the agent waits for its live peers' poses of a step before it
@@ -345,6 +349,7 @@ pub async fn run_agent(
         deferred_round: None,
         first_by_round: std::collections::HashMap::new(),
         lost_holds: 0,
+        cut_off_since: None,
         blocked_by: None,
         unplaced: roster,
         pending: None,
@@ -370,6 +375,7 @@ pub async fn run_agent(
             steps: 0,
             moved: 0,
             guard_holds: 0,
+            cut_off_holds: 0,
             negotiations: 0,
             decision_ms: vec![],
             decisions: vec![],
@@ -500,6 +506,8 @@ struct Vehicle {
     /// Steps the guard held the vehicle for a lost peer's grown last pose (in all: a vehicle
     /// edging past a dead one is held, moves, and is held again).
     lost_holds: u32,
+    /// Live, as a client: since when its session has had no router (it holds meanwhile).
+    cut_off_since: Option<Instant>,
     /// The live peer the guard holds me for although I have the way (it stands in my
     /// path), and for how many steps in a row; reset when I move.
     blocked_by: Option<(String, u32)>,
@@ -1110,6 +1118,24 @@ impl Vehicle {
         ids
     }
 
+    /// Live, as a client: notes whether the session still has its router. Without it this
+    /// vehicle hears no one and no one hears it: its peers soon take it for stopped where
+    /// they last saw it (grown by how far it could have gone meanwhile), so it must be.
+    async fn check_router(&mut self, link: &Link) {
+        let cut_off = link.reaches_router().await == Some(false);
+        match (cut_off, self.cut_off_since) {
+            (true, None) => {
+                tracing::warn!(id = %self.id, "cut off from the router: holding until it is back");
+                self.cut_off_since = Some(Instant::now());
+            }
+            (false, Some(since)) => {
+                tracing::info!(id = %self.id, after_ms = since.elapsed().as_millis() as u64, "the router is back");
+                self.cut_off_since = None;
+            }
+            _ => {}
+        }
+    }
+
     /// Announces this step's pose.
     async fn announce(&mut self, s: &StepStart, link: &Link) -> cape_protocol::Pose {
         let msg = cape_protocol::Pose::new(
@@ -1134,6 +1160,9 @@ impl Vehicle {
     async fn on_step_start(&mut self, s: StepStart, link: &Link) {
         self.report.steps = s.step;
         self.depart_through_exit();
+        if !self.lockstep {
+            self.check_router(link).await;
+        }
         self.pose = s.pose;
         self.history.push_back(s.pose);
         if self.history.len() > crate::peers::HISTORY_LEN {
@@ -1308,6 +1337,11 @@ impl Vehicle {
             // The promise the poses make: a parked vehicle never moves again.
             return (hold("at goal"), false, false);
         }
+        if self.cut_off_since.is_some() {
+            // What its peers count on once they have lost it (LOST_TRUST_MS).
+            self.report.cut_off_holds += 1;
+            return (hold("cut off from the router"), false, true);
+        }
         if self.busy() {
             return (hold("negotiating"), false, false);
         }
@@ -1407,8 +1441,16 @@ impl Vehicle {
                 let crashed = unseen.is_some_and(|(since_ms, _)| {
                     !p.parked && trust_lost && now.saturating_sub(since_ms) >= LOST_TRUST_MS
                 });
-                let age = if parked || parked_lost || crashed {
+                let age = if parked || parked_lost || (crashed && lockstep) {
+                    // (In lockstep a vehicle whose agent is silent holds: the world
+                    // steps it no further than its last answer.)
                     Age::Steps(1)
+                } else if crashed {
+                    Age::stopped_by(
+                        p.received_ms.saturating_sub(p.lateness_ms + max_latency_ms),
+                        unseen.map_or(now, |(since_ms, _)| since_ms) + LOST_TRUST_MS,
+                        step_ms,
+                    )
                 } else if lost && !p.parked {
                     seen_age.untrusted()
                 } else {

@@ -79,6 +79,17 @@ impl Age {
         }
     }
 
+    /// Live: a peer whose latest pose was taken at `taken_ms` (this agent's clock) and that
+    /// holds from `stopped_ms` at the latest: it may be anywhere it could have driven in
+    /// between, and no further, however long ago that was ([`Age::Untrusted`], which no
+    /// longer grows with time).
+    pub fn stopped_by(taken_ms: u64, stopped_ms: u64, step_ms: u64) -> Age {
+        Age::Untrusted {
+            elapsed: stopped_ms.saturating_sub(taken_ms),
+            step_ms,
+        }
+    }
+
     /// True for [`Age::Untrusted`] and [`Age::UntrustedSteps`].
     pub fn is_untrusted(&self) -> bool {
         matches!(self, Age::Untrusted { .. } | Age::UntrustedSteps(_))
@@ -381,6 +392,33 @@ mod tests {
             PeerRule::Stays
         ))
         .is_err());
+    }
+
+    #[test]
+    fn a_peer_taken_for_stopped_grows_by_what_it_could_drive_until_then_and_no_more() {
+        let v = VehicleParams::default();
+        // Its last pose at t = 10 s, its token gone at 10.5 s, holding by 13.5 s at the
+        // latest; one step a second: 3.5 steps and the one it may be making, 4.5 steps.
+        let age = Age::stopped_by(10_000, 13_500, 1_000);
+        assert!(age.is_untrusted());
+        assert!((stale_growth(&v, age) - 4.5 * v.max_step).abs() < 1e-9);
+        // Already stopped when its last pose was taken: one step of doubt only.
+        let still = Age::stopped_by(20_000, 20_000, 1_000);
+        assert!((stale_growth(&v, still) - v.max_step).abs() < 1e-9);
+        // A clock that went back gives no negative age.
+        assert_eq!(
+            stale_growth(&v, Age::stopped_by(5_000, 1_000, 1_000)),
+            v.max_step
+        );
+        // 300 between the footprints after my step: a peer that stopped half a step after
+        // its pose (225 of growth) leaves the separation; one that drove two more (450)
+        // does not.
+        let peers = table(&[("car_2", [950.0, 500.0, 0.0])]);
+        let (from, to) = (Pose::new(100.0, 500.0, 0.0), Pose::new(200.0, 500.0, 0.0));
+        let near = Age::stopped_by(30_000, 30_500, 1_000);
+        assert!(check_step(&v, &from, &to, &peers, |_, _| (near, PeerRule::Stays)).is_ok());
+        let far = Age::stopped_by(30_000, 32_000, 1_000);
+        assert!(check_step(&v, &from, &to, &peers, |_, _| (far, PeerRule::Stays)).is_err());
     }
 
     #[test]

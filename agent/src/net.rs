@@ -214,6 +214,8 @@ pub struct Link {
     log_pub: zenoh::pubsub::Publisher<'static>,
     clock_pub: zenoh::pubsub::Publisher<'static>,
     drops: Arc<DropCounters>,
+    /// The session is a client: everything it sends and hears goes through its router.
+    client: bool,
 }
 
 impl Link {
@@ -374,10 +376,15 @@ impl Link {
                 .await
                 .map_err(zerr)?,
         );
+        let client = session
+            .config()
+            .get("mode")
+            .is_ok_and(|mode| mode.contains("client"));
         Ok(Link {
             session,
             fleet,
             me,
+            client,
             _token: None,
             _subscribers: subscribers,
             pose_pub,
@@ -385,6 +392,15 @@ impl Link {
             clock_pub,
             drops,
         })
+    }
+
+    /// Is this client session connected to a router? `None` for a peer or router session,
+    /// which cannot tell a cut link from peers that went away.
+    pub async fn reaches_router(&self) -> Option<bool> {
+        if !self.client {
+            return None;
+        }
+        Some(self.session.info().routers_zid().await.next().is_some())
     }
 
     /// Declares this agent's liveliness token: the last step of wiring up, since others

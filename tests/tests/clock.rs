@@ -171,3 +171,72 @@ async fn a_live_agent_pings_its_peers_and_answers_their_pings() {
     let _ = within("peer close", peer.close()).await;
     let _ = within("hub close", hub.close()).await;
 }
+
+/// A live agent whose session is a client and loses its router holds until a router is
+/// back: it can no longer hear its peers, and they, which lose it too, soon take it for
+/// stopped where they last saw it. Then it goes on and parks.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_live_client_cut_off_from_its_router_holds_until_it_is_back() {
+    cape_tests::init_logging();
+    let fleet = Arc::new(one_car_fleet());
+    let router_config = |listen: &str| {
+        cape_agent::zenoh_config::parse(
+            &format!(
+                r#"{{ mode: "router", listen: {{ endpoints: ["{listen}"] }},
+                      scouting: {{ multicast: {{ enabled: false }} }} }}"#
+            ),
+            "test router",
+        )
+        .unwrap()
+    };
+    let router = within(
+        "open the router",
+        zenoh::open(router_config("tcp/127.0.0.1:0")),
+    )
+    .await
+    .unwrap();
+    let endpoints = cape_agent::zenoh_config::listen_endpoints(&router).await;
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let agent = {
+        let config = cape_agent::zenoh_config::loopback_client(&endpoints).unwrap();
+        let session = within("open the client", zenoh::open(config))
+            .await
+            .unwrap();
+        let opts = AgentOptions {
+            fleet: fleet.clone(),
+            id: AgentId::new("car_1").unwrap(),
+            body: BodyKind::Kinematic,
+            method: Method::Cape,
+            languages: None,
+            seed: 0,
+            clock: None,
+            robot_keys: None,
+        };
+        let mut stop = stop_rx.clone();
+        tokio::spawn(run_agent(opts, session, async move {
+            let _ = stop.wait_for(|s| *s).await;
+        }))
+    };
+    // On its way (5 steps a second), then the router goes: the client's link closes.
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    within("close the router", router.close()).await.unwrap();
+    // Seven steps without a router, then one on the same address: the client reconnects.
+    tokio::time::sleep(Duration::from_millis(1_400)).await;
+    let back = within(
+        "reopen the router",
+        zenoh::open(router_config(&endpoints[0])),
+    )
+    .await
+    .unwrap();
+    // It parks (its goal is 2 s of driving away), which it could not have while holding.
+    tokio::time::sleep(Duration::from_millis(5_000)).await;
+    let _ = stop_tx.send(true);
+    let report = within("agent stop", agent).await.unwrap().unwrap();
+    assert!(
+        report.cut_off_holds >= 5,
+        "held {} steps without a router: {report:?}",
+        report.cut_off_holds
+    );
+    assert_eq!(report.outcome, cape_agent::Outcome::Arrived, "{report:?}");
+    let _ = within("router close", back.close()).await;
+}
