@@ -122,9 +122,14 @@ fn a_vehicle_cut_off_mid_run_is_kept_clear_of_and_rejoins() {
 fn cut_off(run: &mut Run) {
     let cut = "car_3";
     let passing = ["car_1", "car_2"];
-    run.wait_until(&format!("{cut} at its stop in the aisle"), LIMIT, |s| {
-        s.at_goal(&run.fleet, cut)
-    });
+    // Parked, and its peers have heard it say so: a vehicle lost while it may still be
+    // moving is kept clear of as far as it could have driven before it must hold, which
+    // here would be most of the aisle.
+    run.wait_until(
+        &format!("{cut} parked at its stop in the aisle"),
+        LIMIT,
+        |s| s.parked_at_goal(&run.fleet, cut),
+    );
     // Cut it off while the others are still on their way to it.
     let cut_at = now_us();
     run.set_link(cut, false);
@@ -1296,6 +1301,13 @@ impl Seen {
         let goal = fleet.agent(id)?.goal_pose;
         let (t, p) = self.poses.iter().rev().find(|(_, p)| p.id.as_str() == id)?;
         (pose(p).distance(&goal) < 1.0).then_some(*t)
+    }
+
+    /// When the site router last heard `id` say it is parked at its goal for good, if its
+    /// latest pose says so.
+    fn parked_at_goal(&self, fleet: &Fleet, id: &str) -> Option<u64> {
+        let (_, p) = self.poses.iter().rev().find(|(_, p)| p.id.as_str() == id)?;
+        self.at_goal(fleet, id).filter(|_| p.parked)
     }
 
     /// The first session message from `id` after `after`.
