@@ -1470,10 +1470,12 @@ impl Vehicle {
                     i_yield_to.iter().any(|y| y.as_str() == id),
                     p.yields_to.iter().any(|y| y.as_str() == me),
                 );
-                // In lockstep the peer decides from its pose of this step, which I must have
-                // too to decide alike: without it (it came late, or the network lost it) I
-                // cannot tell what it will do, and keep clear of all it can do.
-                let decides_alike = !lockstep || p.step == Some(my_step);
+                // In lockstep a stepped peer decides from its pose of this step, which I
+                // must have too to decide alike: without it (it came late, or the network
+                // lost it) I cannot tell what it will do, and keep clear of all it can do.
+                // (A stepless pose is a foreign node's, which is on no step and runs no
+                // guard: taken by its activity, as ever.)
+                let decides_alike = !lockstep || p.step.is_none_or(|ps| ps == my_step);
                 let mine = if !lost {
                     parked
                         || (decides_alike
