@@ -21,6 +21,27 @@ fn one_car_fleet() -> Fleet {
     Fleet::from_toml_str(&text, "one car", &fleet_configs()).unwrap()
 }
 
+/// car_1 of `fleet`, live on a kinematic body, on `session`, until `stop` turns true.
+fn spawn_live_car_1(
+    fleet: &Arc<Fleet>,
+    session: zenoh::Session,
+    mut stop: tokio::sync::watch::Receiver<bool>,
+) -> tokio::task::JoinHandle<Result<cape_agent::AgentReport, cape_agent::AgentError>> {
+    let opts = AgentOptions {
+        fleet: fleet.clone(),
+        id: AgentId::new("car_1").unwrap(),
+        body: BodyKind::Kinematic,
+        method: Method::Cape,
+        languages: None,
+        seed: 0,
+        clock: None,
+        robot_keys: None,
+    };
+    tokio::spawn(run_agent(opts, session, async move {
+        let _ = stop.wait_for(|s| *s).await;
+    }))
+}
+
 fn unix_ms() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
@@ -50,23 +71,7 @@ async fn a_live_agent_pings_its_peers_and_answers_their_pings() {
         .unwrap();
 
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
-    let agent = {
-        let session = open_peer(&endpoints).await;
-        let opts = AgentOptions {
-            fleet: fleet.clone(),
-            id: car_1.clone(),
-            body: BodyKind::Kinematic,
-            method: Method::Cape,
-            languages: None,
-            seed: 0,
-            clock: None,
-            robot_keys: None,
-        };
-        let mut stop = stop_rx.clone();
-        tokio::spawn(run_agent(opts, session, async move {
-            let _ = stop.wait_for(|s| *s).await;
-        }))
-    };
+    let agent = spawn_live_car_1(&fleet, open_peer(&endpoints).await, stop_rx.clone());
 
     // Its own pings: about one a second, unanswering, stamped on its pose clock.
     within("three pings", async {
@@ -197,26 +202,11 @@ async fn a_live_client_cut_off_from_its_router_holds_until_it_is_back() {
     .unwrap();
     let endpoints = cape_agent::zenoh_config::listen_endpoints(&router).await;
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
-    let agent = {
-        let config = cape_agent::zenoh_config::loopback_client(&endpoints).unwrap();
-        let session = within("open the client", zenoh::open(config))
-            .await
-            .unwrap();
-        let opts = AgentOptions {
-            fleet: fleet.clone(),
-            id: AgentId::new("car_1").unwrap(),
-            body: BodyKind::Kinematic,
-            method: Method::Cape,
-            languages: None,
-            seed: 0,
-            clock: None,
-            robot_keys: None,
-        };
-        let mut stop = stop_rx.clone();
-        tokio::spawn(run_agent(opts, session, async move {
-            let _ = stop.wait_for(|s| *s).await;
-        }))
-    };
+    let config = cape_agent::zenoh_config::loopback_client(&endpoints).unwrap();
+    let session = within("open the client", zenoh::open(config))
+        .await
+        .unwrap();
+    let agent = spawn_live_car_1(&fleet, session, stop_rx);
     // On its way (5 steps a second), then the router goes: the client's link closes.
     tokio::time::sleep(Duration::from_millis(600)).await;
     within("close the router", router.close()).await.unwrap();
