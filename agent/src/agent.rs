@@ -1080,9 +1080,8 @@ impl Vehicle {
     /// drives past the exit is never exactly on its pose.
     fn at_exit(&self, id: &AgentId) -> bool {
         self.peers.get(id.as_str()).is_some_and(|p| {
-            self.fleet.map.places.iter().any(|pl| {
-                pl.kind == PlaceKind::Exit
-                    && pl.pose.distance(&p.pose) < 1.0
+            self.fleet.map.exits().any(|pl| {
+                pl.pose.distance(&p.pose) < 1.0
                     && cape_planner::geom::angle_diff_deg(pl.pose.theta, p.pose.theta).abs() < 1.0
             })
         })
@@ -1436,19 +1435,21 @@ impl Vehicle {
                 // clear of everywhere the other could have gone since its last pose, uncapped,
                 // until it is heard from. Neither can take the other as standing, for the
                 // other may be standing only because my region held it. Unseen LOST_TRUST_MS
-                // and held max_hold_steps, it is taken for crashed, where it was last seen
-                // (an agent that stops leaves its robot holding, not on its last command).
-                let crashed = unseen.is_some_and(|(since_ms, _)| {
+                // and held max_hold_steps, it is taken for stopped: an agent that stops leaves
+                // its robot holding, and one cut off from its router holds (see
+                // LOST_TRUST_MS). Since when it has been unseen, if so:
+                let stopped_since = unseen.map(|(since_ms, _)| since_ms).filter(|&since_ms| {
                     !p.parked && trust_lost && now.saturating_sub(since_ms) >= LOST_TRUST_MS
                 });
+                let crashed = stopped_since.is_some();
                 let age = if parked || parked_lost || (crashed && lockstep) {
                     // (In lockstep a vehicle whose agent is silent holds: the world
                     // steps it no further than its last answer.)
                     Age::Steps(1)
-                } else if crashed {
+                } else if let Some(since_ms) = stopped_since {
                     Age::stopped_by(
                         p.received_ms.saturating_sub(p.lateness_ms + max_latency_ms),
-                        unseen.map_or(now, |(since_ms, _)| since_ms) + LOST_TRUST_MS,
+                        since_ms + LOST_TRUST_MS,
                         step_ms,
                     )
                 } else if lost && !p.parked {

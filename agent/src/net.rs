@@ -376,10 +376,7 @@ impl Link {
                 .await
                 .map_err(zerr)?,
         );
-        let client = session
-            .config()
-            .get("mode")
-            .is_ok_and(|mode| mode.contains("client"));
+        let client = crate::zenoh_config::session_mode(&session) == "client";
         Ok(Link {
             session,
             fleet,

@@ -115,10 +115,17 @@ fn file_at(config: &zenoh::Config, key: &str) -> Option<String> {
 
 /// The session's mode as the config sets it (`peer` when unset, as Zenoh's default).
 pub fn mode(config: &zenoh::Config) -> String {
-    config
-        .get_json("mode")
-        .ok()
-        .and_then(|j| serde_json::from_str::<Option<String>>(&j).ok().flatten())
+    mode_of(config.get_json("mode").ok())
+}
+
+/// The mode an open session runs in (as [`mode`]).
+pub fn session_mode(session: &zenoh::Session) -> String {
+    mode_of(session.config().get("mode").ok())
+}
+
+/// The mode a config's `mode` entry (JSON) names, `peer` when unset.
+fn mode_of(json: Option<String>) -> String {
+    json.and_then(|j| serde_json::from_str::<Option<String>>(&j).ok().flatten())
         .unwrap_or_else(|| "peer".to_string())
 }
 

@@ -1224,13 +1224,7 @@ fn pose_at(tracks: &Tracks, exits: &[Pose], id: &str, t: u64) -> Option<Pose> {
 
 /// The fleet map's exits: a vehicle there has left the world.
 fn exits(fleet: &Fleet) -> Vec<Pose> {
-    fleet
-        .map
-        .places
-        .iter()
-        .filter(|p| p.kind == cape_planner::map::PlaceKind::Exit)
-        .map(|p| p.pose)
-        .collect()
+    fleet.map.exits().map(|p| p.pose).collect()
 }
 
 /// The smallest footprint gap between every two vehicles over `[from, to]`, with when it was:

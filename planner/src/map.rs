@@ -135,6 +135,11 @@ pub enum PlaceKind {
 }
 
 impl Map {
+    /// The exits: a vehicle that arrives at one leaves the world.
+    pub fn exits(&self) -> impl Iterator<Item = &Place> {
+        self.places.iter().filter(|p| p.kind == PlaceKind::Exit)
+    }
+
     /// The place with this name.
     pub fn place(&self, name: &str) -> Option<&Place> {
         self.places.iter().find(|p| p.name == name)

@@ -399,13 +399,7 @@ pub const TEST_STEP_DEADLINE: Duration = Duration::from_secs(30);
 
 /// The poses of the fleet map's exits.
 fn exit_poses(fleet: &Fleet) -> Vec<Pose> {
-    fleet
-        .map
-        .places
-        .iter()
-        .filter(|p| p.kind == cape_planner::map::PlaceKind::Exit)
-        .map(|p| p.pose)
-        .collect()
+    fleet.map.exits().map(|p| p.pose).collect()
 }
 
 /// Two vehicles' closest approach over a run.
