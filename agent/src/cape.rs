@@ -181,6 +181,11 @@ impl Languages {
         self
     }
 
+    /// True when `backend` is the offline backend itself.
+    fn is_offline(&self, backend: &dyn LanguageBackend) -> bool {
+        std::ptr::addr_eq(backend, Arc::as_ptr(&self.offline))
+    }
+
     fn backend(&self, step: Step) -> &Arc<dyn LanguageBackend> {
         match step {
             Step::Utterance => &self.utterance,
@@ -480,7 +485,15 @@ pub fn plan_round(
     };
     let (program, conditioned) = if communicate || !snap.utterances.is_empty() {
         let synthesis = langs.offline.synthesize(&ctx);
-        let text = match langs.call(Step::Program, |b| b.program(&ctx)) {
+        // The offline backend's program is this synthesis's text (it is deterministic):
+        // written once, not again for the step.
+        let text = match langs.call(Step::Program, |b| {
+            if langs.is_offline(b) {
+                Ok(synthesis.text.clone())
+            } else {
+                b.program(&ctx)
+            }
+        }) {
             Ok((t, rec)) => {
                 backends.program = Some(rec);
                 t

@@ -272,3 +272,86 @@ fn a_car_with_no_way_through_waits_instead_of_going_first() {
     let stuck = say(vec![here]);
     assert!(stuck.contains("I will wait for car_2 to pass"), "{stuck}");
 }
+
+/// The backend remembers shared routes; what it remembers must never stand in for a route
+/// whose inputs changed. One backend taken through a run of situations (utterances added,
+/// one changed to "staying", a car seen elsewhere) gives, from every member's view, the routes, plan and utterance a fresh backend gives.
+#[test]
+fn a_remembered_route_answers_as_a_fresh_backend_would() {
+    let map = parking_lot();
+    let v = VehicleParams::default();
+    let world = World::new(&map, v);
+    let cm = CostMap::new(&map, &v);
+    let mut cars = [
+        Car {
+            id: "car_1",
+            goal: "8",
+            history: polyline(&[(700.0, 950.0), (2300.0, 950.0)], v.max_step),
+        },
+        Car {
+            id: "car_2",
+            goal: "5",
+            history: polyline(&[(3550.0, 2750.0), (3550.0, 2150.0)], v.max_step),
+        },
+        Car {
+            id: "car_3",
+            goal: "2",
+            history: polyline(&[(3300.0, 950.0), (2900.0, 950.0)], v.max_step),
+        },
+    ];
+    let spoken = |speaker: &str, text: &str| Spoken {
+        speaker: speaker.to_string(),
+        round: 0,
+        text: text.to_string(),
+    };
+    let remembering = OfflineBackend::new();
+    let mut said: Vec<Spoken> = vec![];
+    let mut checked = 0;
+    for stage in 0..4 {
+        match stage {
+            1 => said.push(spoken(
+                "car_1",
+                "Heading to the exit. I will go first, please wait.",
+            )),
+            2 => said.push(spoken("car_2", "Staying where I am.")),
+            3 => {
+                // car_3 is seen elsewhere, driving west along the south aisle: its track,
+                // and so its route, changes, and it is no longer in car_1's way.
+                cars[2].history = polyline(&[(1500.0, 2250.0), (700.0, 2250.0)], v.max_step);
+            }
+            _ => {}
+        }
+        for me in 0..cars.len() {
+            let s = situation(&world, &cars, me, &said);
+            let fresh = OfflineBackend::new();
+            let (mine, theirs) = (remembering.costmap(&world), fresh.costmap(&world));
+            for c in &cars {
+                assert_eq!(
+                    remembering.shared_route(&s, &mine, c.id),
+                    fresh.shared_route(&s, &theirs, c.id),
+                    "stage {stage}, {}'s view of {}",
+                    cars[me].id,
+                    c.id
+                );
+            }
+            assert_eq!(
+                remembering.plan(&s),
+                fresh.plan(&s),
+                "stage {stage}, {}",
+                cars[me].id
+            );
+            let ctx = UtteranceContext {
+                situation: s,
+                my_path: Some(route(&cm, &world, &cars[me])),
+            };
+            assert_eq!(
+                remembering.utterance(&ctx).expect("utterance"),
+                fresh.utterance(&ctx).expect("utterance"),
+                "stage {stage}, {}",
+                cars[me].id
+            );
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 12);
+}

@@ -382,6 +382,17 @@ pub fn routes_conflict(a: &[Point], b: &[Point], threshold: f64) -> bool {
     if a.is_empty() || b.is_empty() {
         return false;
     }
+    // Routes whose bounding boxes are `threshold` apart have no two points closer (most
+    // pairs of a large session): no need to look at every pair of segments.
+    let (la, ha) = bounds(a);
+    let (lb, hb) = bounds(b);
+    if la.x - hb.x >= threshold
+        || lb.x - ha.x >= threshold
+        || la.y - hb.y >= threshold
+        || lb.y - ha.y >= threshold
+    {
+        return false;
+    }
     let seg = |p: &[Point], i: usize| (p[i], p[(i + 1).min(p.len() - 1)]);
     for i in 0..a.len() {
         let (a0, a1) = seg(a, i);
@@ -403,6 +414,22 @@ pub fn stands_in_the_way(route: &[Point], at: &Point, threshold: f64) -> bool {
         .windows(2)
         .skip(1)
         .any(|w| segment_distance(at, at, &w[0], &w[1]) < threshold)
+}
+
+/// The corners of the smallest axis-aligned box around `points` (not empty).
+fn bounds(points: &[Point]) -> (Point, Point) {
+    points.iter().fold(
+        (
+            Point::new(f64::INFINITY, f64::INFINITY),
+            Point::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
+        ),
+        |(lo, hi), p| {
+            (
+                Point::new(lo.x.min(p.x), lo.y.min(p.y)),
+                Point::new(hi.x.max(p.x), hi.y.max(p.y)),
+            )
+        },
+    )
 }
 
 /// Distance between two segments.
@@ -529,5 +556,31 @@ mod tests {
         assert!(!routes_conflict(&a, &c, 300.0));
         assert!(routes_conflict(&a, &c, 500.0));
         assert!(!routes_conflict(&a, &[], 500.0));
+    }
+
+    fn route() -> impl proptest::strategy::Strategy<Value = Vec<Point>> {
+        use proptest::prelude::*;
+        proptest::collection::vec((-2000.0..2000.0f64, -2000.0..2000.0f64), 1..8)
+            .prop_map(|v| v.into_iter().map(|(x, y)| Point::new(x, y)).collect())
+    }
+
+    proptest::proptest! {
+        /// The bounding-box shortcut never changes the answer: two routes conflict exactly
+        /// when some pair of their segments comes closer than the threshold.
+        #[test]
+        fn the_box_shortcut_agrees_with_every_segment_pair(
+            a in route(),
+            b in route(),
+            threshold in 0.0..1500.0f64,
+        ) {
+            let seg = |p: &[Point], i: usize| (p[i], p[(i + 1).min(p.len() - 1)]);
+            let brute = (0..a.len()).any(|i| {
+                (0..b.len()).any(|j| {
+                    let ((a0, a1), (b0, b1)) = (seg(&a, i), seg(&b, j));
+                    segment_distance(&a0, &a1, &b0, &b1) < threshold
+                })
+            });
+            proptest::prop_assert_eq!(routes_conflict(&a, &b, threshold), brute);
+        }
     }
 }

@@ -26,7 +26,9 @@
 //! Deterministic (same context, same output, on every machine), no I/O, no clock, no
 //! randomness; total: hostile utterance text, empty member lists, non-finite poses or a map
 //! without places give an answer or a [`BackendError`], never a panic. Cost maps are cached
-//! per map and vehicle inside the backend (behind a mutex, so it is `Send + Sync`).
+//! per map and vehicle inside the backend, and shared routes by everything they are computed
+//! from (both behind a mutex, so it is `Send + Sync`): a cached answer is the answer the
+//! computation would give.
 
 pub mod condition;
 pub mod goals;
@@ -52,6 +54,7 @@ use cape_planner::costmap::CostMap;
 use cape_planner::geom::{Point, Pose, VehicleParams};
 use cape_planner::map::{Map, Place};
 use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 use utterance::{compose_utterance, direction_phrase, Proposal};
 
@@ -85,10 +88,29 @@ impl Default for OfflineConfig {
 pub struct OfflineBackend {
     config: OfflineConfig,
     cache: Mutex<Vec<(Map, VehicleParams, Arc<CostMap>)>>,
+    routes: Mutex<VecDeque<SharedRoute>>,
 }
 
 /// How many cost maps the cache keeps.
 const CACHE_SIZE: usize = 4;
+
+/// How many shared routes the memo keeps: a round of a large session asks for every
+/// member's route several times over (each turn's utterance, the instruction, the program),
+/// all from the same poses and, turn by turn, mostly the same utterances.
+const ROUTE_MEMO_SIZE: usize = 96;
+
+/// One member's shared route and everything [`OfflineBackend::shared_route`] computed it
+/// from. The cost map is held, not just pointed to, so its address cannot be reused by
+/// another map while the entry lives.
+#[derive(Debug)]
+struct SharedRoute {
+    costmap: Arc<CostMap>,
+    id: String,
+    track: Vec<Pose>,
+    said: Option<String>,
+    others: Vec<Pose>,
+    route: Arc<Vec<Point>>,
+}
 
 impl OfflineBackend {
     /// A backend with the default settings.
@@ -101,6 +123,7 @@ impl OfflineBackend {
         OfflineBackend {
             config,
             cache: Mutex::new(vec![]),
+            routes: Mutex::new(VecDeque::new()),
         }
     }
 
@@ -143,33 +166,81 @@ impl OfflineBackend {
             .collect()
     }
 
-    /// Goal inference for `id` from shared data only.
-    fn estimate(&self, situation: &Situation<'_>, cm: &CostMap, id: &str) -> Option<GoalEstimate> {
-        let track = situation.track_of(id)?;
-        let cues = situation.last_said_by(id).map(parse_utterance);
+    /// The coarse route every member computes for member `id` from shared data (the
+    /// instruction rule's input): towards the goal inferred from its track, its latest
+    /// utterance and the other members' poses, along the cost map `cm` (this backend's
+    /// [`Self::costmap`] of the world), one point per `max_step`, `route_horizon` steps.
+    /// Empty for a vehicle the situation does not know. Memoised on exactly those inputs.
+    pub fn shared_route(
+        &self,
+        situation: &Situation<'_>,
+        cm: &Arc<CostMap>,
+        id: &str,
+    ) -> Arc<Vec<Point>> {
+        let Some(track) = situation.track_of(id) else {
+            return Arc::new(vec![]);
+        };
+        let said = situation.last_said_by(id);
         let others = Self::other_member_poses(situation, id);
-        Some(infer_goal(
-            situation.map(),
-            cm,
-            &track,
-            cues.as_ref(),
-            &others,
-            &self.config.goals,
-        ))
+        let same_inputs = |e: &SharedRoute| {
+            e.id == id
+                && Arc::ptr_eq(&e.costmap, cm)
+                && e.said.as_deref() == said
+                && e.track == track
+                && e.others == others
+        };
+        if let Some(hit) = self
+            .routes
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .iter()
+            .find(|e| same_inputs(e))
+        {
+            return Arc::clone(&hit.route);
+        }
+        let route = Arc::new(self.route_from(situation, cm, &track, said, &others));
+        let mut memo = self.routes.lock().unwrap_or_else(|e| e.into_inner());
+        if memo.len() >= ROUTE_MEMO_SIZE {
+            memo.pop_front();
+        }
+        memo.push_back(SharedRoute {
+            costmap: Arc::clone(cm),
+            id: id.to_string(),
+            track,
+            said: said.map(str::to_string),
+            others,
+            route: Arc::clone(&route),
+        });
+        route
     }
 
-    /// A coarse route of `id` from shared data: towards its inferred goal along the cost
-    /// map, one point per `max_step`, `route_horizon` steps.
-    fn shared_route(&self, situation: &Situation<'_>, cm: &CostMap, id: &str) -> Vec<Point> {
-        let Some(pose) = situation.pose_of(id).filter(Pose::is_finite) else {
+    /// The computation behind [`Self::shared_route`]: goal inference over the places, then
+    /// the cost map's route to the likeliest one (none for a vehicle that said it stays).
+    fn route_from(
+        &self,
+        situation: &Situation<'_>,
+        cm: &CostMap,
+        track: &[Pose],
+        said: Option<&str>,
+        others: &[Pose],
+    ) -> Vec<Point> {
+        let Some(pose) = track.last().copied().filter(Pose::is_finite) else {
             return vec![];
         };
-        let est = self.estimate(situation, cm, id);
-        let route = match est {
-            Some(e) if !e.staying => e
-                .best()
-                .and_then(|(i, _)| cm.route_to_place(i, &pose.point())),
-            _ => None,
+        let cues = said.map(parse_utterance);
+        let est = infer_goal(
+            situation.map(),
+            cm,
+            track,
+            cues.as_ref(),
+            others,
+            &self.config.goals,
+        );
+        let route = if est.staying {
+            None
+        } else {
+            est.best()
+                .and_then(|(i, _)| cm.route_to_place(i, &pose.point()))
         };
         let route = route.unwrap_or_else(|| vec![pose.point()]);
         resample_points(
@@ -185,7 +256,7 @@ impl OfflineBackend {
         let cm = self.costmap(situation.world);
         let members = members(situation);
         let cues = Self::member_cues(situation);
-        let routes: Vec<(String, Vec<Point>)> = members
+        let routes: Vec<(String, Arc<Vec<Point>>)> = members
             .iter()
             .map(|m| (m.clone(), self.shared_route(situation, &cm, m)))
             .collect();
