@@ -339,12 +339,12 @@ impl CostToGo {
     /// curb). `None` outside the map or where the goal cannot be reached.
     pub fn at(&self, grid: &OccupancyGrid, p: &Point) -> Option<f64> {
         let (ci, cj) = grid.cell_of(p)?;
-        let near = self.best_around(grid, p, ci, cj, 2);
+        let near = self.best_around(grid, p, ci, cj, NEAR_SPAN);
         if near.is_some() {
             return near.map(|(v, _)| v);
         }
-        let far = ((600.0 / grid.cell).ceil() as i64).max(8);
-        self.best_around(grid, p, ci, cj, far).map(|(v, _)| v)
+        self.best_around(grid, p, ci, cj, far_span(grid))
+            .map(|(v, _)| v)
     }
 
     fn best_around(
@@ -355,18 +355,21 @@ impl CostToGo {
         cj: i64,
         span: i64,
     ) -> Option<(f64, usize)> {
+        self.best_of(&Neighbourhood::around(grid, p, ci, cj, span))
+    }
+
+    /// The cell of `near` with the least value plus distance, and that sum; the first of
+    /// equals, in the neighbourhood's order.
+    fn best_of(&self, near: &Neighbourhood) -> Option<(f64, usize)> {
         let mut best: Option<(f64, usize)> = None;
-        for j in cj - span..=cj + span {
-            for i in ci - span..=ci + span {
-                let Some(k) = grid.index(i, j) else { continue };
-                let v = self.values[k];
-                if !v.is_finite() {
-                    continue;
-                }
-                let total = v + (grid.centre(i, j) - p).norm();
-                if best.is_none_or(|(b, _)| total < b) {
-                    best = Some((total, k));
-                }
+        for &(k, distance) in &near.cells {
+            let v = self.values[k];
+            if !v.is_finite() {
+                continue;
+            }
+            let total = v + distance;
+            if best.is_none_or(|(b, _)| total < b) {
+                best = Some((total, k));
             }
         }
         best
@@ -376,7 +379,7 @@ impl CostToGo {
     /// the field downhill, then the goal point. `None` where [`CostToGo::at`] is `None`.
     pub fn route(&self, grid: &OccupancyGrid, from: &Point) -> Option<Vec<Point>> {
         let (ci, cj) = grid.cell_of(from)?;
-        let far = ((600.0 / grid.cell).ceil() as i64).max(8);
+        let far = far_span(grid);
         let (_, mut k) = self
             .best_around(grid, from, ci, cj, 1)
             .or_else(|| self.best_around(grid, from, ci, cj, far))?;
@@ -401,6 +404,36 @@ impl CostToGo {
         }
         out.push(self.goal);
         Some(out)
+    }
+}
+
+/// How far (cells) [`CostToGo::at`] looks round a point first.
+const NEAR_SPAN: i64 = 2;
+
+/// How far (cells) [`CostToGo::at`] looks when nothing near is reachable: 600 map units,
+/// at least 8 cells.
+fn far_span(grid: &OccupancyGrid) -> i64 {
+    ((600.0 / grid.cell).ceil() as i64).max(8)
+}
+
+/// The grid cells within `span` cells of a point's cell, row by row, each with its centre's
+/// distance from the point: the same for every field on the grid, so a lookup into many
+/// fields from one point measures them once.
+struct Neighbourhood {
+    cells: Vec<(usize, f64)>,
+}
+
+impl Neighbourhood {
+    fn around(grid: &OccupancyGrid, p: &Point, ci: i64, cj: i64, span: i64) -> Neighbourhood {
+        let mut cells = Vec::with_capacity(((2 * span + 1) * (2 * span + 1)).max(0) as usize);
+        for j in cj - span..=cj + span {
+            for i in ci - span..=ci + span {
+                if let Some(k) = grid.index(i, j) {
+                    cells.push((k, (grid.centre(i, j) - p).norm()));
+                }
+            }
+        }
+        Neighbourhood { cells }
     }
 }
 
@@ -462,6 +495,28 @@ impl CostMap {
     /// Cost to drive from `p` to place `index` (see [`CostToGo::at`]).
     pub fn cost_to_place(&self, index: usize, p: &Point) -> Option<f64> {
         self.field(index)?.at(&self.grid, p)
+    }
+
+    /// Cost to drive from `p` to every place, in place order: the same as
+    /// [`CostMap::cost_to_place`] for each, for a fraction of the work (the cells round `p`
+    /// are measured once for all the fields).
+    pub fn costs_to_places(&self, p: &Point) -> Vec<Option<f64>> {
+        let Some((ci, cj)) = self.grid.cell_of(p) else {
+            return vec![None; self.fields.len()];
+        };
+        let near = Neighbourhood::around(&self.grid, p, ci, cj, NEAR_SPAN);
+        let mut far: Option<Neighbourhood> = None;
+        self.fields
+            .iter()
+            .map(|(_, field)| {
+                field.best_of(&near).map(|(v, _)| v).or_else(|| {
+                    let far = far.get_or_insert_with(|| {
+                        Neighbourhood::around(&self.grid, p, ci, cj, far_span(&self.grid))
+                    });
+                    field.best_of(far).map(|(v, _)| v)
+                })
+            })
+            .collect()
     }
 
     /// A shortest grid route from `from` to place `index` (see [`CostToGo::route`]).
@@ -580,5 +635,24 @@ mod tests {
         huge.height = 1e9;
         let cm = CostMap::new(&huge, &VehicleParams::default());
         assert!(cm.grid().cols() * cm.grid().rows() <= MAX_CELLS);
+    }
+
+    proptest::proptest! {
+        /// The lookup into every field at once answers, place by place, what the lookup
+        /// into one field answers: anywhere on the map, inside the wall (where the search
+        /// goes wide), and off it.
+        #[test]
+        fn costs_to_every_place_are_the_costs_to_each(
+            x in -200.0..2200.0f64,
+            y in -200.0..1200.0f64,
+        ) {
+            use std::sync::OnceLock;
+            static CM: OnceLock<CostMap> = OnceLock::new();
+            let cm = CM.get_or_init(|| CostMap::new(&wall_map(), &VehicleParams::default()));
+            let p = Point::new(x, y);
+            let each: Vec<Option<f64>> =
+                (0..cm.place_count()).map(|i| cm.cost_to_place(i, &p)).collect();
+            proptest::prop_assert_eq!(cm.costs_to_places(&p), each);
+        }
     }
 }

@@ -142,12 +142,17 @@ pub fn decode_with_limit<M: Message>(
             limit,
         });
     }
-    let value: serde_json::Value =
-        serde_json::from_slice(bytes).map_err(|e| DecodeError::Malformed(e.to_string()))?;
-    let serde_json::Value::Object(obj) = &value else {
-        return Err(DecodeError::Malformed("expected a JSON object".into()));
-    };
-    match obj.get("v") {
+    // Two passes over the bytes, neither building a JSON tree: the first checks the syntax
+    // and reads only `"v"`, so a message of another version is reported as such, not by its
+    // fields; the second reads the fields into the message.
+    let version = serde_json::from_slice::<VersionField>(bytes).map_err(|e| {
+        DecodeError::Malformed(if e.is_data() {
+            "expected a JSON object".to_string()
+        } else {
+            e.to_string()
+        })
+    })?;
+    match version.0 {
         None => return Err(DecodeError::Malformed("missing field `v`".into())),
         Some(v) => match v.as_u64() {
             Some(v) if v == u64::from(PROTOCOL_VERSION) => {}
@@ -160,7 +165,7 @@ pub fn decode_with_limit<M: Message>(
         },
     }
     let msg: M =
-        serde_json::from_value(value).map_err(|e| DecodeError::Malformed(e.to_string()))?;
+        serde_json::from_slice(bytes).map_err(|e| DecodeError::Malformed(e.to_string()))?;
     msg.validate().map_err(DecodeError::Invalid)?;
     if let (Some(key_id), Some(msg_id)) = (key_id, msg.key_id()) {
         if key_id != msg_id {
@@ -171,6 +176,56 @@ pub fn decode_with_limit<M: Message>(
         }
     }
     Ok(msg)
+}
+
+/// The `"v"` of a JSON object (the last one, if it is there more than once), every other
+/// member skipped unread. Anything but an object is a data error.
+struct VersionField(Option<serde_json::Value>);
+
+impl<'de> serde::Deserialize<'de> for VersionField {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Object;
+        impl<'de> serde::de::Visitor<'de> for Object {
+            type Value = VersionField;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a JSON object")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                mut map: A,
+            ) -> Result<VersionField, A::Error> {
+                let mut v = None;
+                while let Some(key) = map.next_key::<MemberName>()? {
+                    if key.0 {
+                        v = Some(map.next_value::<serde_json::Value>()?);
+                    } else {
+                        map.next_value::<serde::de::IgnoredAny>()?;
+                    }
+                }
+                Ok(VersionField(v))
+            }
+        }
+        d.deserialize_map(Object)
+    }
+}
+
+/// A member's name, read only as far as whether it is `"v"` (no allocation).
+struct MemberName(bool);
+
+impl<'de> serde::Deserialize<'de> for MemberName {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Name;
+        impl serde::de::Visitor<'_> for Name {
+            type Value = MemberName;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a member name")
+            }
+            fn visit_str<E: serde::de::Error>(self, name: &str) -> Result<MemberName, E> {
+                Ok(MemberName(name == "v"))
+            }
+        }
+        d.deserialize_identifier(Name)
+    }
 }
 
 /// A per-sender sequence counter: the `seq` of the next message.

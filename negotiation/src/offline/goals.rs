@@ -105,11 +105,11 @@ pub fn infer_goal(
         GoalParams::default().temperature
     };
     let mut scores: Vec<(usize, f64)> = vec![];
+    let from_now = costmap.costs_to_places(&now.point());
+    let from_start = costmap.costs_to_places(&start.point());
     for (i, place) in map.places.iter().enumerate() {
-        let (Some(c_now), Some(c_start)) = (
-            costmap.cost_to_place(i, &now.point()),
-            costmap.cost_to_place(i, &start.point()),
-        ) else {
+        let (Some(&Some(c_now)), Some(&Some(c_start))) = (from_now.get(i), from_start.get(i))
+        else {
             continue;
         };
         let excess = (travelled + c_now - c_start).max(0.0);
