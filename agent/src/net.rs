@@ -10,8 +10,9 @@
 use crate::body::{RobotFix, SimInput};
 use cape_protocol::{
     decode, encode, keys, parse_key, AgentId, ClockSync, Decision, DecodeError, FleetId,
-    Instruction, Key, KeyKind, SessionMsg, Tick, VehicleState,
+    Instruction, Key, KeyKind, SessionId, SessionMsg, Tick, VehicleState,
 };
+use std::collections::{HashSet, VecDeque};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use tokio::sync::{mpsc, watch};
@@ -245,9 +246,16 @@ impl Link {
     ) -> Result<Link, NetError> {
         let drops = Arc::new(DropCounters::default());
         let mut subscribers = Vec::new();
+        let heard = HeardKeys::spawn(session.clone());
 
         // Peers' poses.
-        let (f, m, t, d) = (fleet.clone(), me.clone(), tx.clone(), drops.clone());
+        let (f, m, t, d, h) = (
+            fleet.clone(),
+            me.clone(),
+            tx.clone(),
+            drops.clone(),
+            heard.clone(),
+        );
         subscribers.push(
             session
                 .declare_subscriber(KeyKind::AgentPose.subscription(&fleet))
@@ -262,7 +270,10 @@ impl Link {
                     }
                     let bytes = sample.payload().to_bytes();
                     match decode::<cape_protocol::Pose>(&bytes, Some(id.as_str())) {
-                        Ok(p) => deliver(&t, &d, Inbound::Pose(p)),
+                        Ok(p) => {
+                            h.peer(&id, key);
+                            deliver(&t, &d, Inbound::Pose(p))
+                        }
                         Err(e) => d.count(key, &e),
                     }
                 })
@@ -271,7 +282,7 @@ impl Link {
         );
 
         // Negotiation sessions.
-        let (f, t, d) = (fleet.clone(), tx.clone(), drops.clone());
+        let (f, t, d, h) = (fleet.clone(), tx.clone(), drops.clone(), heard);
         subscribers.push(
             session
                 .declare_subscriber(KeyKind::Session.subscription(&fleet))
@@ -283,7 +294,10 @@ impl Link {
                     };
                     let bytes = sample.payload().to_bytes();
                     match decode::<SessionMsg>(&bytes, Some(sid.as_str())) {
-                        Ok(msg) => deliver(&t, &d, Inbound::Session(msg)),
+                        Ok(msg) => {
+                            h.session(&sid, key);
+                            deliver(&t, &d, Inbound::Session(msg))
+                        }
                         Err(e) => d.count(key, &e),
                     }
                 })
@@ -564,6 +578,97 @@ impl Link {
 /// Hands one message to the agent's loop. A full queue is an overflow (the loop is too far
 /// behind and the message is lost); a closed one means the loop has ended and the agent is
 /// shutting down, so nothing that could still be used is lost and nothing is counted.
+/// How many peers' pose keys a session declares (a fleet beyond this still works: the rest
+/// are routed without a cached route).
+const MAX_DECLARED_PEER_KEYS: usize = 256;
+
+/// How many of the latest negotiation sessions' keys stay declared.
+const DECLARED_SESSION_KEYS: usize = 8;
+
+/// Declares to Zenoh the keys this session keeps hearing on: peers' pose keys and the keys
+/// of the latest negotiation sessions.
+///
+/// Why: a client's subscriptions are wildcards (`…/agent/*/pose`), and Zenoh caches a route
+/// only for a key it has a resource for, so without this every sample that arrives is
+/// matched against every subscription of the session, thousands of times a step in a large
+/// fleet. A declared key expression is such a resource. Zenoh's callbacks cannot declare
+/// (they run inside its routing), so they queue the key for a task that does. Both sides
+/// are bounded; a key not declared is routed as before, only more slowly.
+#[derive(Clone)]
+struct HeardKeys {
+    queue: mpsc::Sender<HeardKey>,
+    peers: Arc<std::sync::Mutex<HashSet<AgentId>>>,
+    sessions: Arc<std::sync::Mutex<VecDeque<SessionId>>>,
+}
+
+enum HeardKey {
+    Peer(String),
+    Session(String),
+}
+
+impl HeardKeys {
+    fn spawn(session: zenoh::Session) -> HeardKeys {
+        let (queue, mut rx) = mpsc::channel::<HeardKey>(64);
+        tokio::spawn(async move {
+            // Held until the task ends: dropping a declared key expression keeps it
+            // declared, so evicted session keys are undeclared explicitly.
+            let mut peers: Vec<zenoh::key_expr::KeyExpr<'static>> = vec![];
+            let mut sessions: VecDeque<zenoh::key_expr::KeyExpr<'static>> = VecDeque::new();
+            while let Some(key) = rx.recv().await {
+                match key {
+                    HeardKey::Peer(k) => match session.declare_keyexpr(k).await {
+                        Ok(ke) => peers.push(ke),
+                        Err(e) => tracing::debug!(error = %e, "declaring a peer's key"),
+                    },
+                    HeardKey::Session(k) => match session.declare_keyexpr(k).await {
+                        Ok(ke) => {
+                            sessions.push_back(ke);
+                            if sessions.len() > DECLARED_SESSION_KEYS {
+                                if let Some(old) = sessions.pop_front() {
+                                    let _ = session.undeclare(old).await;
+                                }
+                            }
+                        }
+                        Err(e) => tracing::debug!(error = %e, "declaring a session's key"),
+                    },
+                }
+            }
+        });
+        HeardKeys {
+            queue,
+            peers: Arc::default(),
+            sessions: Arc::default(),
+        }
+    }
+
+    /// A pose arrived from `id` on `key`: queued the first time.
+    fn peer(&self, id: &AgentId, key: &str) {
+        let mut peers = self.peers.lock().unwrap_or_else(|e| e.into_inner());
+        if peers.len() < MAX_DECLARED_PEER_KEYS
+            && !peers.contains(id)
+            && self.queue.try_send(HeardKey::Peer(key.to_string())).is_ok()
+        {
+            peers.insert(id.clone());
+        }
+    }
+
+    /// A session message arrived on `key`: queued the first time of a recent session.
+    fn session(&self, sid: &SessionId, key: &str) {
+        let mut sessions = self.sessions.lock().unwrap_or_else(|e| e.into_inner());
+        if !sessions.contains(sid)
+            && self
+                .queue
+                .try_send(HeardKey::Session(key.to_string()))
+                .is_ok()
+        {
+            sessions.push_back(sid.clone());
+            if sessions.len() > DECLARED_SESSION_KEYS {
+                sessions.pop_front();
+            }
+        }
+    }
+}
+
 fn deliver<T>(tx: &mpsc::Sender<T>, drops: &DropCounters, msg: T) {
     match tx.try_send(msg) {
         Ok(()) => {}

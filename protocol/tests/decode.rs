@@ -64,7 +64,10 @@ fn malformed() {
         (br#"{"id":"car_1"}"#, "missing field `v`"),
         // Only the object's own "v" is its version, not one inside a member.
         (br#"{"id":"car_1","extra":{"v":1}}"#, "missing field `v`"),
-        (br#"{"v":1,"id":"car_1","seq":17,"x":1.0,"y":2.0,"theta":0.0"#, "EOF"),
+        (
+            br#"{"v":1,"id":"car_1","seq":17,"x":1.0,"y":2.0,"theta":0.0"#,
+            "EOF",
+        ),
         (br#"{"v":"1","id":"car_1"}"#, "unsigned integer"),
         (br#"{"v":-1,"id":"car_1"}"#, "unsigned integer"),
         (br#"{"v":1.0,"id":"car_1"}"#, "unsigned integer"),

@@ -205,6 +205,8 @@ pub struct Bridge {
     events: mpsc::Receiver<Event>,
     drops: Arc<Drops>,
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    /// Declared key expressions of the keys it hears on (see [`Bridge::open`]).
+    _heard_keys: Vec<zenoh::key_expr::KeyExpr<'static>>,
     clock: zenoh::pubsub::Publisher<'static>,
     states: BTreeMap<AgentId, zenoh::pubsub::Publisher<'static>>,
     clock_seq: SeqCounter,
@@ -333,6 +335,20 @@ impl Bridge {
             .declare_publisher(keys::sim_clock(&fleet))
             .await
             .map_err(zerr)?;
+        // Every vehicle's keys the simulator hears on, declared: Zenoh caches a route only
+        // for a key it has a resource for (the subscriptions are wildcards), so without
+        // these each command, pose and decision would be matched against every
+        // subscription as it arrives.
+        let mut heard_keys = Vec::new();
+        for v in &vehicles {
+            for key in [
+                keys::sim_cmd(&fleet, v),
+                keys::pose(&fleet, v),
+                keys::log(&fleet, v),
+            ] {
+                heard_keys.push(session.declare_keyexpr(key).await.map_err(zerr)?);
+            }
+        }
         let mut states = BTreeMap::new();
         for v in &vehicles {
             states.insert(
@@ -354,6 +370,7 @@ impl Bridge {
             events: rx,
             drops,
             _subscribers: subscribers,
+            _heard_keys: heard_keys,
             clock,
             states,
             clock_seq: SeqCounter::default(),
