@@ -18,7 +18,7 @@
 
 use super::utterance::{Intent, UtteranceCues};
 use cape_planner::costmap::CostMap;
-use cape_planner::geom::Pose;
+use cape_planner::geom::{Point, Pose};
 use cape_planner::map::{Map, PlaceKind};
 use serde::{Deserialize, Serialize};
 
@@ -90,6 +90,27 @@ pub fn infer_goal(
     others: &[Pose],
     params: &GoalParams,
 ) -> GoalEstimate {
+    infer_goal_with(
+        map,
+        |p| costmap.costs_to_places(p),
+        track,
+        cues,
+        others,
+        params,
+    )
+}
+
+/// [`infer_goal`] with the costs from a point to every place (in the map's place order, as
+/// [`CostMap::costs_to_places`] gives them) from `costs_from`, so a caller that asks about the
+/// same points again and again can remember them.
+pub fn infer_goal_with<C: AsRef<[Option<f64>]>>(
+    map: &Map,
+    costs_from: impl Fn(&Point) -> C,
+    track: &[Pose],
+    cues: Option<&UtteranceCues>,
+    others: &[Pose],
+    params: &GoalParams,
+) -> GoalEstimate {
     let track: Vec<Pose> = track.iter().copied().filter(Pose::is_finite).collect();
     let staying = cues.is_some_and(|c| c.intent == Some(Intent::Stay));
     let (Some(start), Some(now)) = (track.first().copied(), track.last().copied()) else {
@@ -105,10 +126,11 @@ pub fn infer_goal(
         GoalParams::default().temperature
     };
     let mut scores: Vec<(usize, f64)> = vec![];
-    let from_now = costmap.costs_to_places(&now.point());
-    let from_start = costmap.costs_to_places(&start.point());
+    let from_now = costs_from(&now.point());
+    let from_start = costs_from(&start.point());
     for (i, place) in map.places.iter().enumerate() {
-        let (Some(&Some(c_now)), Some(&Some(c_start))) = (from_now.get(i), from_start.get(i))
+        let (Some(&Some(c_now)), Some(&Some(c_start))) =
+            (from_now.as_ref().get(i), from_start.as_ref().get(i))
         else {
             continue;
         };

@@ -26,9 +26,9 @@
 //! Deterministic (same context, same output, on every machine), no I/O, no clock, no
 //! randomness; total: hostile utterance text, empty member lists, non-finite poses or a map
 //! without places give an answer or a [`BackendError`], never a panic. Cost maps are cached
-//! per map and vehicle inside the backend, and shared routes by everything they are computed
-//! from (both behind a mutex, so it is `Send + Sync`): a cached answer is the answer the
-//! computation would give.
+//! per map and vehicle inside the backend; shared routes by everything they are computed
+//! from, costs from a point by the point, cues by the utterance's text (all behind mutexes,
+//! so it is `Send + Sync`): a remembered answer is the answer the computation would give.
 
 pub mod condition;
 pub mod goals;
@@ -38,7 +38,7 @@ pub mod timeline;
 pub mod utterance;
 
 pub use condition::{condition_prediction, condition_predictions};
-pub use goals::{infer_goal, GoalEstimate, GoalParams};
+pub use goals::{infer_goal, infer_goal_with, GoalEstimate, GoalParams};
 pub use instruction::{
     derive_plan, instruction_text, parse_instruction, GlobalPlan, InstructionCues,
 };
@@ -89,6 +89,8 @@ pub struct OfflineBackend {
     config: OfflineConfig,
     cache: Mutex<Vec<(Map, VehicleParams, Arc<CostMap>)>>,
     routes: Mutex<VecDeque<SharedRoute>>,
+    costs: Mutex<VecDeque<CostsFrom>>,
+    cues: Mutex<VecDeque<(String, UtteranceCues)>>,
 }
 
 /// How many cost maps the cache keeps.
@@ -98,6 +100,22 @@ const CACHE_SIZE: usize = 4;
 /// member's route several times over (each turn's utterance, the instruction, the program),
 /// all from the same poses and, turn by turn, mostly the same utterances.
 const ROUTE_MEMO_SIZE: usize = 96;
+
+/// How many points' costs to every place the memo keeps: a round asks for the first and
+/// the latest pose of every member's track, again in every turn and step of the round.
+const COSTS_MEMO_SIZE: usize = 128;
+
+/// How many utterances' cues the memo keeps (every step reads every member's latest).
+const CUES_MEMO_SIZE: usize = 64;
+
+/// The costs from one point to every place of a cost map.
+#[derive(Debug)]
+struct CostsFrom {
+    costmap: Arc<CostMap>,
+    x: u64,
+    y: u64,
+    costs: Arc<[Option<f64>]>,
+}
 
 /// One member's shared route and everything [`OfflineBackend::shared_route`] computed it
 /// from. The cost map is held, not just pointed to, so its address cannot be reused by
@@ -124,6 +142,8 @@ impl OfflineBackend {
             config,
             cache: Mutex::new(vec![]),
             routes: Mutex::new(VecDeque::new()),
+            costs: Mutex::new(VecDeque::new()),
+            cues: Mutex::new(VecDeque::new()),
         }
     }
 
@@ -150,11 +170,57 @@ impl OfflineBackend {
     }
 
     /// The cues of every member's latest utterance, in member order.
-    fn member_cues(situation: &Situation<'_>) -> Vec<(String, UtteranceCues)> {
+    fn member_cues(&self, situation: &Situation<'_>) -> Vec<(String, UtteranceCues)> {
         members(situation)
             .into_iter()
-            .filter_map(|m| situation.last_said_by(&m).map(|t| (m, parse_utterance(t))))
+            .filter_map(|m| situation.last_said_by(&m).map(|t| (m, self.cues_of(t))))
             .collect()
+    }
+
+    /// [`parse_utterance`] of `text`, remembered.
+    fn cues_of(&self, text: &str) -> UtteranceCues {
+        if let Some((_, c)) = self
+            .cues
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .iter()
+            .find(|(t, _)| t == text)
+        {
+            return c.clone();
+        }
+        let cues = parse_utterance(text);
+        let mut memo = self.cues.lock().unwrap_or_else(|e| e.into_inner());
+        if memo.len() >= CUES_MEMO_SIZE {
+            memo.pop_front();
+        }
+        memo.push_back((text.to_string(), cues.clone()));
+        cues
+    }
+
+    /// [`CostMap::costs_to_places`] from `p` on `cm`, remembered.
+    fn costs_from(&self, cm: &Arc<CostMap>, p: &Point) -> Arc<[Option<f64>]> {
+        let (x, y) = (p.x.to_bits(), p.y.to_bits());
+        if let Some(hit) = self
+            .costs
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .iter()
+            .find(|e| e.x == x && e.y == y && Arc::ptr_eq(&e.costmap, cm))
+        {
+            return Arc::clone(&hit.costs);
+        }
+        let costs: Arc<[Option<f64>]> = cm.costs_to_places(p).into();
+        let mut memo = self.costs.lock().unwrap_or_else(|e| e.into_inner());
+        if memo.len() >= COSTS_MEMO_SIZE {
+            memo.pop_front();
+        }
+        memo.push_back(CostsFrom {
+            costmap: Arc::clone(cm),
+            x,
+            y,
+            costs: Arc::clone(&costs),
+        });
+        costs
     }
 
     /// The poses of every member but `id` (for the occupied-place prior).
@@ -219,7 +285,7 @@ impl OfflineBackend {
     fn route_from(
         &self,
         situation: &Situation<'_>,
-        cm: &CostMap,
+        cm: &Arc<CostMap>,
         track: &[Pose],
         said: Option<&str>,
         others: &[Pose],
@@ -227,10 +293,10 @@ impl OfflineBackend {
         let Some(pose) = track.last().copied().filter(Pose::is_finite) else {
             return vec![];
         };
-        let cues = said.map(parse_utterance);
-        let est = infer_goal(
+        let cues = said.map(|t| self.cues_of(t));
+        let est = infer_goal_with(
             situation.map(),
-            cm,
+            |p| self.costs_from(cm, p),
             track,
             cues.as_ref(),
             others,
@@ -255,7 +321,7 @@ impl OfflineBackend {
     pub fn plan(&self, situation: &Situation<'_>) -> GlobalPlan {
         let cm = self.costmap(situation.world);
         let members = members(situation);
-        let cues = Self::member_cues(situation);
+        let cues = self.member_cues(situation);
         let routes: Vec<(String, Arc<Vec<Point>>)> = members
             .iter()
             .map(|m| (m.clone(), self.shared_route(situation, &cm, m)))
@@ -414,7 +480,7 @@ impl LanguageBackend for OfflineBackend {
         });
         // Who has said what so far, and who is in my way.
         let members = members(s);
-        let cues = Self::member_cues(s);
+        let cues = self.member_cues(s);
         let order = instruction::go_order(&members, &cues);
         let threshold = conflict_threshold(v);
         let my_rank = order.iter().position(|m| *m == s.me).unwrap_or(order.len());
@@ -524,12 +590,12 @@ impl LanguageBackend for OfflineBackend {
             let Some(track) = s.track_of(id) else {
                 continue;
             };
-            let cues = s.last_said_by(id).map(parse_utterance);
+            let cues = s.last_said_by(id).map(|t| self.cues_of(t));
             let mut others: Vec<Pose> = vec![s.my_pose];
             others.extend(s.peers.iter().filter(|p| p.id != id).map(|p| p.pose));
-            let est = infer_goal(
+            let est = infer_goal_with(
                 s.map(),
-                &cm,
+                |p| self.costs_from(&cm, p),
                 &track,
                 cues.as_ref(),
                 &others,
