@@ -273,11 +273,11 @@ fn a_car_with_no_way_through_waits_instead_of_going_first() {
     assert!(stuck.contains("I will wait for car_2 to pass"), "{stuck}");
 }
 
-/// The backend remembers shared routes, costs from points and utterances' cues; what it remembers
-/// must never stand in for an answer whose inputs changed. One backend taken through a run of
-/// situations (utterances added,
-/// one changed to "staying", a car seen elsewhere) gives, from every member's view, the
-/// routes, goals, plan and utterance a fresh backend gives.
+/// The backend remembers shared routes, costs from points and utterances' cues; what it
+/// remembers must never stand in for an answer whose inputs changed. One backend taken
+/// through a run of situations (utterances added, one changed to "staying", a car seen
+/// elsewhere) gives, from every member's view, the routes, goals, plan and utterance a
+/// fresh backend gives.
 #[test]
 fn a_remembered_route_answers_as_a_fresh_backend_would() {
     let map = parking_lot();
