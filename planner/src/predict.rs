@@ -3,8 +3,9 @@
 //!
 //! - A peer with a known path (given, or announced) follows it as given.
 //! - A peer with a known or inferred goal follows one planned path there: the first class
-//!   [`plan_candidates`] finds with `k = 1` (it tries the straight line first and grows its
-//!   trees towards each other, so this is the direct route), planned with the *other*
+//!   [`plan_candidates`] finds with `k = 1`, by [`plan_path`] (it tries the straight line
+//!   first and grows its trees towards each other, so this is the direct route; the class is
+//!   not needed, so a free straight line costs no homotopy space), planned with the *other*
 //!   vehicles' current poses as obstacles; if that fails, without them; if that fails too,
 //!   the peer is predicted to stay put.
 //! - A peer with neither stays where it is: a one-waypoint path.
@@ -13,7 +14,9 @@
 
 use crate::collision::World;
 use crate::geom::{Path, Pose};
-use crate::rrt::{plan_candidates, PlanParams};
+#[cfg(doc)]
+use crate::rrt::plan_candidates;
+use crate::rrt::{plan_path, PlanParams};
 use serde::{Deserialize, Serialize};
 
 /// What is known about one peer.
@@ -79,12 +82,7 @@ fn predict_one(world: &World, peers: &[PeerInput], i: usize, seed: u64) -> Path 
         .filter(|&(j, _)| j != i)
         .map(|(_, p)| p.pose)
         .collect();
-    let first = |blockers: &[Pose]| {
-        plan_candidates(world, peer.pose, goal, blockers, &params)
-            .ok()
-            .and_then(|c| c.into_iter().next())
-            .map(|c| c.path)
-    };
+    let first = |blockers: &[Pose]| plan_path(world, peer.pose, goal, blockers, &params).ok();
     first(&others)
         .or_else(|| if others.is_empty() { None } else { first(&[]) })
         .unwrap_or(stay)

@@ -225,6 +225,52 @@ pub fn plan_candidates(
     blockers: &[Pose],
     params: &PlanParams,
 ) -> Result<Vec<Candidate>, PlanError> {
+    plan(world, start, goal, blockers, params, Classes::Wanted)
+}
+
+/// The one path [`plan_candidates`] plans with `k = 1`, without its homotopy class (for
+/// predicting where another vehicle drives). Where the straight line is free, that is the
+/// path, found without building the homotopy space of the world and its blockers: the costly
+/// part of a query among many vehicles, and only needed to tell classes apart.
+///
+/// # Errors
+/// As [`plan_candidates`].
+pub fn plan_path(
+    world: &World,
+    start: Pose,
+    goal: Pose,
+    blockers: &[Pose],
+    params: &PlanParams,
+) -> Result<Path, PlanError> {
+    let one = PlanParams {
+        k: 1,
+        ..params.clone()
+    };
+    let found = plan(world, start, goal, blockers, &one, Classes::NotWanted)?;
+    found
+        .into_iter()
+        .next()
+        .map(|c| c.path)
+        .ok_or(PlanError::NoPath {
+            iterations: one.max_iterations,
+        })
+}
+
+/// Whether the caller needs the candidates' homotopy classes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Classes {
+    Wanted,
+    NotWanted,
+}
+
+fn plan(
+    world: &World,
+    start: Pose,
+    goal: Pose,
+    blockers: &[Pose],
+    params: &PlanParams,
+    classes: Classes,
+) -> Result<Vec<Candidate>, PlanError> {
     validate(world, &start, &goal, params)?;
     let vehicle = *world.vehicle();
     let fp = vehicle.footprint;
@@ -263,6 +309,18 @@ pub fn plan_candidates(
             margin,
         });
     }
+    let one_path = params.single_path || params.k <= 1;
+    if classes == Classes::NotWanted && one_path {
+        // The straight cases need no classes: tried in a space without holes, where every
+        // path is in the one class, they give the same path as in the real space.
+        let m = w.map();
+        let no_holes =
+            HomotopySpace::from_shapes(m.width, m.height, &[], vehicle.footprint.width, margin);
+        let mut probe = Planner::new(w, &no_holes, start, goal, params, 1);
+        if probe.straight() {
+            return sorted(probe.candidates, params);
+        }
+    }
     let space = HomotopySpace::new(w);
     // Without holes every path is in the one class; round one hole there are two routes
     // that do not wind round it (left and right), whatever the endpoints.
@@ -273,7 +331,13 @@ pub fn plan_candidates(
     };
     let mut planner = Planner::new(w, &space, start, goal, params, k);
     planner.run();
-    let mut out = planner.candidates;
+    sorted(planner.candidates, params)
+}
+
+/// The candidates found, shortest first (equal lengths by class), indexed; none found is
+/// [`PlanError::NoPath`].
+fn sorted(candidates: Vec<Candidate>, params: &PlanParams) -> Result<Vec<Candidate>, PlanError> {
+    let mut out = candidates;
     if out.is_empty() {
         return Err(PlanError::NoPath {
             iterations: params.max_iterations,
@@ -653,21 +717,7 @@ impl<'a> Planner<'a> {
     }
 
     fn run(&mut self) {
-        let (s, g) = (self.start.point(), self.goal.point());
-        if (s - g).norm() < 1e-6 {
-            self.same_place();
-            return;
-        }
-        // The straight line first: when it is free it is the shortest path of its class.
-        let dir = heading_deg(&s, &g).unwrap_or(self.start.theta);
-        if self.check.edge(&s, &g, dir)
-            && self.check.align(&s, self.start.theta, dir)
-            && self.check.align(&g, dir, self.goal.theta)
-        {
-            let class = self.space.segment_class(&s, &g);
-            self.accept(vec![s, g], class);
-        }
-        if self.candidates.len() >= self.k {
+        if self.straight() {
             return;
         }
         self.seed_root(0);
@@ -712,6 +762,26 @@ impl<'a> Planner<'a> {
             }
             side = 1 - side;
         }
+    }
+
+    /// The cases that need no search: the start at the goal, and the straight line, when it
+    /// is free the shortest path of its class. True when the search is over (the start at
+    /// the goal, or `k` candidates found).
+    fn straight(&mut self) -> bool {
+        let (s, g) = (self.start.point(), self.goal.point());
+        if (s - g).norm() < 1e-6 {
+            self.same_place();
+            return true;
+        }
+        let dir = heading_deg(&s, &g).unwrap_or(self.start.theta);
+        if self.check.edge(&s, &g, dir)
+            && self.check.align(&s, self.start.theta, dir)
+            && self.check.align(&g, dir, self.goal.theta)
+        {
+            let class = self.space.segment_class(&s, &g);
+            self.accept(vec![s, g], class);
+        }
+        self.candidates.len() >= self.k
     }
 
     /// A uniform sample of the map, preferring (a few tries) points with room around them:

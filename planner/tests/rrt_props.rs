@@ -11,7 +11,7 @@ use cape_planner::collision::{footprint_gap, World};
 use cape_planner::geom::{Point, Pose, VehicleParams};
 use cape_planner::homotopy::HomotopySpace;
 use cape_planner::map::{Map, Obstacle, ObstacleKind};
-use cape_planner::rrt::{plan_candidates, Candidate, PlanError, PlanParams};
+use cape_planner::rrt::{plan_candidates, plan_path, Candidate, PlanError, PlanParams};
 use proptest::prelude::*;
 use std::sync::OnceLock;
 
@@ -163,6 +163,42 @@ proptest! {
             Err(PlanError::NoPath { .. }) => {}
             Err(e) => prop_assert!(false, "{e}"),
         }
+    }
+
+    /// The one path without its class is the path of the one candidate with it: the same
+    /// path (or the same error) between random free poses among random blockers, whether
+    /// the straight line is free (no homotopy space built) or not (the full search).
+    #[test]
+    fn the_path_without_its_class_is_the_first_candidate(
+        lot in 0usize..2,
+        s in (300.0..3700.0f64, 300.0..2700.0f64, -180.0..180.0f64),
+        g in (300.0..3700.0f64, 300.0..2700.0f64, -180.0..180.0f64),
+        blockers in prop::collection::vec((300.0..3700.0f64, 300.0..2700.0f64, -180.0..180.0f64), 0..4),
+        straight in any::<bool>(),
+        seed in any::<u64>(),
+    ) {
+        let (_, world) = &lots()[lot];
+        let start = free_pose(world, s.0, s.1, s.2);
+        prop_assume!(start.is_some());
+        let start = start.unwrap();
+        // Half the cases drive straight along the start's heading, where the line is often free.
+        let goal = if straight {
+            let (dx, dy) = (start.theta.to_radians().cos(), start.theta.to_radians().sin());
+            free_pose(world, start.x + 900.0 * dx, start.y + 900.0 * dy, start.theta)
+        } else {
+            free_pose(world, g.0, g.1, g.2)
+        };
+        prop_assume!(goal.is_some());
+        let goal = goal.unwrap();
+        let blockers: Vec<Pose> = blockers
+            .iter()
+            .filter_map(|&(x, y, t)| free_pose(world, x, y, t))
+            .collect();
+        let params = PlanParams { k: 1, seed, max_iterations: 600, ..PlanParams::default() };
+        let with_class = plan_candidates(world, start, goal, &blockers, &params)
+            .map(|c| c.into_iter().next().map(|c| c.path));
+        let without = plan_path(world, start, goal, &blockers, &params).map(Some);
+        prop_assert_eq!(without, with_class);
     }
 
     /// Random maps of rectangles and triangles: whatever comes back is valid, and nothing
