@@ -21,7 +21,9 @@
 //! has moved off (it may not even back away: the leader counted on it standing).
 
 use crate::peers::{PeerState, PeerTable};
-use cape_planner::collision::{footprint_gap, step_separation, SEPARATION_TOLERANCE};
+use cape_planner::collision::{
+    centre_min_distance, footprint_gap, step_separation, SEPARATION_TOLERANCE,
+};
 use cape_planner::geom::{Footprint, Pose, VehicleParams};
 use cape_planner::map::{Map, PlaceKind};
 
@@ -179,6 +181,13 @@ pub fn check_step(
             PeerRule::Stays => (fp, &peer.pose),
             PeerRule::Roams => (&POINT, &peer.pose),
         };
+        // The centres' closest approach less both circumradii bounds the gap from below:
+        // a peer clear by that much needs no exact sweep (most of a crowd).
+        let lower =
+            centre_min_distance(from, to, at, at) - fp.circumradius() - shape.circumradius();
+        if lower - grow >= vehicle.separation {
+            continue;
+        }
         let gap = step_separation(fp, from, to, shape, at, at) - grow;
         if gap >= vehicle.separation {
             continue;
