@@ -282,7 +282,7 @@ impl Link {
         );
 
         // Negotiation sessions.
-        let (f, t, d, h) = (fleet.clone(), tx.clone(), drops.clone(), heard);
+        let (f, t, d, h) = (fleet.clone(), tx.clone(), drops.clone(), heard.clone());
         subscribers.push(
             session
                 .declare_subscriber(KeyKind::Session.subscription(&fleet))
@@ -365,8 +365,9 @@ impl Link {
             .map_err(zerr)?;
 
         // Others' liveliness (this agent's own token comes with `declare_alive`, once the
-        // body is wired too).
-        let (f, m, t, d) = (fleet.clone(), me.clone(), tx.clone(), drops.clone());
+        // body is wired too). A peer's token comes before its first pose, so its pose key
+        // is declared before the poses flow.
+        let (f, m, t, d, h) = (fleet.clone(), me.clone(), tx.clone(), drops.clone(), heard);
         subscribers.push(
             session
                 .liveliness()
@@ -382,7 +383,10 @@ impl Link {
                         return;
                     }
                     let ev = match sample.kind() {
-                        SampleKind::Put => Inbound::Alive(id),
+                        SampleKind::Put => {
+                            h.peer(&id, &keys::pose(&f, &id));
+                            Inbound::Alive(id)
+                        }
                         SampleKind::Delete => Inbound::Lost(id),
                     };
                     deliver(&t, &d, ev);
