@@ -579,9 +579,6 @@ impl Link {
     }
 }
 
-/// Hands one message to the agent's loop. A full queue is an overflow (the loop is too far
-/// behind and the message is lost); a closed one means the loop has ended and the agent is
-/// shutting down, so nothing that could still be used is lost and nothing is counted.
 /// How many peers' pose keys a session declares (a fleet beyond this still works: the rest
 /// are routed without a cached route).
 const MAX_DECLARED_PEER_KEYS: usize = 256;
@@ -673,6 +670,9 @@ impl HeardKeys {
     }
 }
 
+/// Hands one message to the agent's loop. A full queue is an overflow (the loop is too far
+/// behind and the message is lost); a closed one means the loop has ended and the agent is
+/// shutting down, so nothing that could still be used is lost and nothing is counted.
 fn deliver<T>(tx: &mpsc::Sender<T>, drops: &DropCounters, msg: T) {
     match tx.try_send(msg) {
         Ok(()) => {}

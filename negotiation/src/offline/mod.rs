@@ -88,9 +88,37 @@ impl Default for OfflineConfig {
 pub struct OfflineBackend {
     config: OfflineConfig,
     cache: Mutex<Vec<(Map, VehicleParams, Arc<CostMap>)>>,
-    routes: Mutex<VecDeque<SharedRoute>>,
-    costs: Mutex<VecDeque<CostsFrom>>,
-    cues: Mutex<VecDeque<(String, UtteranceCues)>>,
+    routes: Memo<SharedRoute, ROUTE_MEMO_SIZE>,
+    costs: Memo<CostsFrom, COSTS_MEMO_SIZE>,
+    cues: Memo<(String, UtteranceCues), CUES_MEMO_SIZE>,
+}
+
+/// A small memo of the last `N` entries, each holding an answer and what it was computed
+/// from, the oldest forgotten first. Looked up by the caller's test of those inputs.
+#[derive(Debug)]
+struct Memo<E, const N: usize>(Mutex<VecDeque<E>>);
+
+impl<E, const N: usize> Default for Memo<E, N> {
+    fn default() -> Self {
+        Memo(Mutex::new(VecDeque::new()))
+    }
+}
+
+impl<E, const N: usize> Memo<E, N> {
+    /// The answer of the first entry that `matches`.
+    fn find<T>(&self, matches: impl Fn(&E) -> bool, answer: impl Fn(&E) -> T) -> Option<T> {
+        let entries = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        entries.iter().find(|e| matches(e)).map(answer)
+    }
+
+    /// Keeps `entry`, forgetting the oldest beyond `N`.
+    fn remember(&self, entry: E) {
+        let mut entries = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        if entries.len() >= N {
+            entries.pop_front();
+        }
+        entries.push_back(entry);
+    }
 }
 
 /// How many cost maps the cache keeps.
@@ -141,9 +169,9 @@ impl OfflineBackend {
         OfflineBackend {
             config,
             cache: Mutex::new(vec![]),
-            routes: Mutex::new(VecDeque::new()),
-            costs: Mutex::new(VecDeque::new()),
-            cues: Mutex::new(VecDeque::new()),
+            routes: Memo::default(),
+            costs: Memo::default(),
+            cues: Memo::default(),
         }
     }
 
@@ -179,42 +207,25 @@ impl OfflineBackend {
 
     /// [`parse_utterance`] of `text`, remembered.
     fn cues_of(&self, text: &str) -> UtteranceCues {
-        if let Some((_, c)) = self
-            .cues
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .iter()
-            .find(|(t, _)| t == text)
-        {
-            return c.clone();
+        if let Some(hit) = self.cues.find(|(t, _)| t == text, |(_, c)| c.clone()) {
+            return hit;
         }
         let cues = parse_utterance(text);
-        let mut memo = self.cues.lock().unwrap_or_else(|e| e.into_inner());
-        if memo.len() >= CUES_MEMO_SIZE {
-            memo.pop_front();
-        }
-        memo.push_back((text.to_string(), cues.clone()));
+        self.cues.remember((text.to_string(), cues.clone()));
         cues
     }
 
     /// [`CostMap::costs_to_places`] from `p` on `cm`, remembered.
     fn costs_from(&self, cm: &Arc<CostMap>, p: &Point) -> Arc<[Option<f64>]> {
         let (x, y) = (p.x.to_bits(), p.y.to_bits());
-        if let Some(hit) = self
-            .costs
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .iter()
-            .find(|e| e.x == x && e.y == y && Arc::ptr_eq(&e.costmap, cm))
-        {
-            return Arc::clone(&hit.costs);
+        if let Some(hit) = self.costs.find(
+            |e| e.x == x && e.y == y && Arc::ptr_eq(&e.costmap, cm),
+            |e| Arc::clone(&e.costs),
+        ) {
+            return hit;
         }
         let costs: Arc<[Option<f64>]> = cm.costs_to_places(p).into();
-        let mut memo = self.costs.lock().unwrap_or_else(|e| e.into_inner());
-        if memo.len() >= COSTS_MEMO_SIZE {
-            memo.pop_front();
-        }
-        memo.push_back(CostsFrom {
+        self.costs.remember(CostsFrom {
             costmap: Arc::clone(cm),
             x,
             y,
@@ -255,21 +266,11 @@ impl OfflineBackend {
                 && e.track == track
                 && e.others == others
         };
-        if let Some(hit) = self
-            .routes
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .iter()
-            .find(|e| same_inputs(e))
-        {
-            return Arc::clone(&hit.route);
+        if let Some(hit) = self.routes.find(same_inputs, |e| Arc::clone(&e.route)) {
+            return hit;
         }
         let route = Arc::new(self.route_from(situation, cm, &track, said, &others));
-        let mut memo = self.routes.lock().unwrap_or_else(|e| e.into_inner());
-        if memo.len() >= ROUTE_MEMO_SIZE {
-            memo.pop_front();
-        }
-        memo.push_back(SharedRoute {
+        self.routes.remember(SharedRoute {
             costmap: Arc::clone(cm),
             id: id.to_string(),
             track,
