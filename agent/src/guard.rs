@@ -169,6 +169,7 @@ pub fn check_step(
     // A roaming peer's footprint lies, at every moment of the step, within this distance
     // of its centre at the start of the step: any heading, up to max_step away.
     let reach = 0.5 * fp.length.hypot(fp.width) + vehicle.max_step;
+    let my_radius = fp.circumradius();
     let mut worst: Option<Blocked> = None;
     for (id, peer) in peers.iter() {
         let (age, rule) = rule_of(id.as_str(), peer);
@@ -183,8 +184,7 @@ pub fn check_step(
         };
         // The centres' closest approach less both circumradii bounds the gap from below:
         // a peer clear by that much needs no exact sweep (most of a crowd).
-        let lower =
-            centre_min_distance(from, to, at, at) - fp.circumradius() - shape.circumradius();
+        let lower = centre_min_distance(from, to, at, at) - my_radius - shape.circumradius();
         if lower - grow >= vehicle.separation {
             continue;
         }

@@ -63,15 +63,10 @@ fn route(cm: &CostMap, world: &World, car: &Car) -> Vec<Pose> {
     path
 }
 
-#[test]
-fn two_cars_negotiate_a_crossing_and_agree() {
-    let map = parking_lot();
-    let v = VehicleParams::default();
-    let world = World::new(&map, v);
-    let cm = CostMap::new(&map, &v);
-    // car_1 drives east along the top aisle towards the exit; car_2 comes up the east
-    // passage towards spot 5, crossing car_1's way out.
-    let cars = [
+/// car_1 drives east along the top aisle towards the exit; car_2 comes up the east passage
+/// towards spot 5, crossing car_1's way out.
+fn crossing(v: &VehicleParams) -> [Car; 2] {
+    [
         Car {
             id: "car_1",
             goal: "8",
@@ -82,7 +77,16 @@ fn two_cars_negotiate_a_crossing_and_agree() {
             goal: "5",
             history: polyline(&[(3550.0, 2750.0), (3550.0, 2150.0)], v.max_step),
         },
-    ];
+    ]
+}
+
+#[test]
+fn two_cars_negotiate_a_crossing_and_agree() {
+    let map = parking_lot();
+    let v = VehicleParams::default();
+    let world = World::new(&map, v);
+    let cm = CostMap::new(&map, &v);
+    let cars = crossing(&v);
     let backend = OfflineBackend::new();
     assert_eq!(backend.name(), "offline");
     // Turns: car_1 then car_2, each seeing what was said before.
@@ -284,23 +288,12 @@ fn a_remembered_route_answers_as_a_fresh_backend_would() {
     let v = VehicleParams::default();
     let world = World::new(&map, v);
     let cm = CostMap::new(&map, &v);
-    let mut cars = [
-        Car {
-            id: "car_1",
-            goal: "8",
-            history: polyline(&[(700.0, 950.0), (2300.0, 950.0)], v.max_step),
-        },
-        Car {
-            id: "car_2",
-            goal: "5",
-            history: polyline(&[(3550.0, 2750.0), (3550.0, 2150.0)], v.max_step),
-        },
-        Car {
-            id: "car_3",
-            goal: "2",
-            history: polyline(&[(3300.0, 950.0), (2900.0, 950.0)], v.max_step),
-        },
-    ];
+    let mut cars: Vec<Car> = crossing(&v).into();
+    cars.push(Car {
+        id: "car_3",
+        goal: "2",
+        history: polyline(&[(3300.0, 950.0), (2900.0, 950.0)], v.max_step),
+    });
     let spoken = |speaker: &str, text: &str| Spoken {
         speaker: speaker.to_string(),
         round: 0,

@@ -355,14 +355,14 @@ impl CostToGo {
         cj: i64,
         span: i64,
     ) -> Option<(f64, usize)> {
-        self.best_of(&Neighbourhood::around(grid, p, ci, cj, span))
+        self.best_of(neighbourhood(grid, p, ci, cj, span))
     }
 
-    /// The cell of `near` with the least value plus distance, and that sum; the first of
-    /// equals, in the neighbourhood's order.
-    fn best_of(&self, near: &Neighbourhood) -> Option<(f64, usize)> {
+    /// The cell of `near` (cells with their distances) with the least value plus distance,
+    /// and that sum; the first of equals, in `near`'s order.
+    fn best_of(&self, near: impl IntoIterator<Item = (usize, f64)>) -> Option<(f64, usize)> {
         let mut best: Option<(f64, usize)> = None;
-        for &(k, distance) in &near.cells {
+        for (k, distance) in near {
             let v = self.values[k];
             if !v.is_finite() {
                 continue;
@@ -418,23 +418,20 @@ fn far_span(grid: &OccupancyGrid) -> i64 {
 
 /// The grid cells within `span` cells of a point's cell, row by row, each with its centre's
 /// distance from the point: the same for every field on the grid, so a lookup into many
-/// fields from one point measures them once.
-struct Neighbourhood {
-    cells: Vec<(usize, f64)>,
-}
-
-impl Neighbourhood {
-    fn around(grid: &OccupancyGrid, p: &Point, ci: i64, cj: i64, span: i64) -> Neighbourhood {
-        let mut cells = Vec::with_capacity(((2 * span + 1) * (2 * span + 1)).max(0) as usize);
-        for j in cj - span..=cj + span {
-            for i in ci - span..=ci + span {
-                if let Some(k) = grid.index(i, j) {
-                    cells.push((k, (grid.centre(i, j) - p).norm()));
-                }
-            }
-        }
-        Neighbourhood { cells }
-    }
+/// fields from one point can measure them once.
+fn neighbourhood<'g>(
+    grid: &'g OccupancyGrid,
+    p: &'g Point,
+    ci: i64,
+    cj: i64,
+    span: i64,
+) -> impl Iterator<Item = (usize, f64)> + 'g {
+    (cj - span..=cj + span).flat_map(move |j| {
+        (ci - span..=ci + span).filter_map(move |i| {
+            grid.index(i, j)
+                .map(|k| (k, (grid.centre(i, j) - p).norm()))
+        })
+    })
 }
 
 /// The cost-to-go of a map towards every one of its places, for one vehicle type. Build it
@@ -504,17 +501,20 @@ impl CostMap {
         let Some((ci, cj)) = self.grid.cell_of(p) else {
             return vec![None; self.fields.len()];
         };
-        let near = Neighbourhood::around(&self.grid, p, ci, cj, NEAR_SPAN);
-        let mut far: Option<Neighbourhood> = None;
+        let near: Vec<(usize, f64)> = neighbourhood(&self.grid, p, ci, cj, NEAR_SPAN).collect();
+        let mut far: Option<Vec<(usize, f64)>> = None;
         self.fields
             .iter()
             .map(|(_, field)| {
-                field.best_of(&near).map(|(v, _)| v).or_else(|| {
-                    let far = far.get_or_insert_with(|| {
-                        Neighbourhood::around(&self.grid, p, ci, cj, far_span(&self.grid))
-                    });
-                    field.best_of(far).map(|(v, _)| v)
-                })
+                field
+                    .best_of(near.iter().copied())
+                    .map(|(v, _)| v)
+                    .or_else(|| {
+                        let far = far.get_or_insert_with(|| {
+                            neighbourhood(&self.grid, p, ci, cj, far_span(&self.grid)).collect()
+                        });
+                        field.best_of(far.iter().copied()).map(|(v, _)| v)
+                    })
             })
             .collect()
     }
