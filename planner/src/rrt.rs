@@ -55,7 +55,13 @@
 //!    and the new θ), and a goal turn that is not safe while moving is made in place at the
 //!    goal.
 //! 5. **Check**: the path must pass [`World::check_path`] under the exact motion model (with
-//!    the blockers); a candidate that does not is dropped.
+//!    the blockers).
+//! 6. **Looser paths**: when steps 3–5 fail on the smoothed path, they are tried on the path
+//!    only string-pulled, then on the loop-cut tree path. A tight path can leave no corner
+//!    roomy enough for the half turn that makes the vehicle end facing the goal's way (two
+//!    bays side by side, the path pulled against the row), while the tree's own path, seeded
+//!    straight out of the bay to the aisle's centre line, has one. When all three fail the
+//!    class is dropped.
 //!
 //! Candidates are sorted by length (index 0 the shortest, ties by class). The same inputs
 //! and seed give the same output, bit for bit: the only randomness is [`Rng`], and nothing
@@ -1034,11 +1040,16 @@ impl<'a> Planner<'a> {
             }
             c
         };
-        let points = self.smooth(points);
-        if first_crossing(&points).is_some() {
-            return;
-        }
-        let Some(path) = self.build_path(&points) else {
+        // The tighter the path, the less room its corners leave; where the tight one cannot
+        // end facing the goal's way (no half turn fits near it), a looser one of the same
+        // class may: the tree's own path often passes an aisle's centre line, where one fits.
+        let pulled = self.pull(points.clone());
+        let smoothed = self.shortcut(pulled.clone());
+        let Some(path) = [smoothed, pulled, points]
+            .iter()
+            .filter(|p| first_crossing(p).is_none())
+            .find_map(|p| self.build_path(p))
+        else {
             return;
         };
         let final_class = self.space.class_of(&path);
@@ -1278,9 +1289,9 @@ impl<'a> Planner<'a> {
         j + 1 < dense.len() || self.check.align(&b, dir, self.goal.theta)
     }
 
-    /// Class-preserving, collision-free shortcuts.
-    fn smooth(&mut self, pts: Vec<Point>) -> Vec<Point> {
-        let mut pts = self.pull(pts);
+    /// Class-preserving, collision-free random shortcuts of a pulled path, then a vertex
+    /// pass.
+    fn shortcut(&mut self, mut pts: Vec<Point>) -> Vec<Point> {
         // Random shortcuts between points on segments.
         for _ in 0..self.params.smoothing_attempts {
             if pts.len() < 3 {

@@ -60,6 +60,48 @@ fn single_path_returns_one() {
 }
 
 #[test]
+fn a_neighbouring_bay_is_reached_with_every_seed() {
+    // Two bays of one row, with the cars facing the same way: the car backs out, and must end
+    // facing into the other bay. String pulling draws the path tight against the row, where
+    // no half turn fits; these seeds (each of them failed once, of 79 200 plans between every
+    // pair of places) found only that tight path of the one short class, and gave up on it.
+    let (map, world) = lot();
+    for (from, to, seed) in [
+        ("2", "3", 2),
+        ("2", "3", 30),
+        ("2", "3", 238),
+        ("3", "2", 27),
+        ("4", "2", 27),
+        ("3", "4", 42),
+        ("6", "5", 27),
+        ("5", "6", 93),
+        ("C", "A", 4),
+        ("B", "C", 96),
+    ] {
+        let (a, b) = (fixture::spot(&map, from), fixture::spot(&map, to));
+        for k in 1..=3 {
+            let params = PlanParams {
+                k,
+                seed,
+                ..PlanParams::default()
+            };
+            let c = plan_candidates(&world, a, b, &[], &params)
+                .unwrap_or_else(|e| panic!("{from}->{to} seed {seed} k {k}: {e}"));
+            let last = c[0].path.last().copied();
+            assert_eq!(
+                last,
+                Some(b),
+                "{from}->{to} seed {seed}: ends at the goal pose"
+            );
+            assert!(
+                world.check_path(&c[0].path).is_ok(),
+                "{from}->{to} seed {seed}"
+            );
+        }
+    }
+}
+
+#[test]
 fn the_lot_has_two_routes_round_the_middle_block() {
     // The bay rows in the middle are one hole (cars and curbs no car fits between); the
     // north row and the corner islands hang off the fences. So between far spots there are
