@@ -71,7 +71,10 @@ pub struct Seen {
     pub latest: BTreeMap<String, Pose>,
     /// Vehicles that left through the exit.
     pub exited: Vec<String>,
-    /// Smallest footprint gap between any two vehicles' latest poses, and who.
+    /// Smallest footprint gap between any two vehicles' latest poses, and who. Each pose is
+    /// paired with the others' latest as it arrives, so a pose delivered late meets a
+    /// neighbour's from a later step: a gap that never was. For vehicles on a test clock,
+    /// [`InProcessFleet::closest_approach`] is the truth.
     pub min_gap: Option<(f64, String, String)>,
     /// Every session message, in arrival order.
     pub sessions: Vec<SessionMsg>,

@@ -2,8 +2,10 @@
 //! OS-chosen ports), with kinematic bodies and the offline backend.
 //!
 //! Each test asserts the sessions (members and turn order), the utterances, that every
-//! vehicle reaches its goal, and the smallest gap between vehicles seen in the published
-//! poses. Timing: the bodies step at 20 Hz on the wall clock, and every wait has a generous
+//! vehicle reaches its goal, and the closest approach of the vehicles: where the test
+//! clock's bodies truly stood, swept through each step. (Not the published poses: the
+//! observer pairs each vehicle's latest pose with the others' latest, and a pose delivered
+//! late is paired with a neighbour's from a later step, a gap that never was.) Timing: the bodies step at 20 Hz on the wall clock, and every wait has a generous
 //! limit; nothing asserts on how long something took.
 
 use cape_agent::Method;
@@ -89,9 +91,23 @@ fn assert_sessions_well_formed(seen: &Seen) {
     }
 }
 
-fn min_gap(seen: &Seen) -> f64 {
+/// The closest approach of the fleet's vehicles so far (infinite for fewer than two).
+fn closest_gap(run: &InProcessFleet) -> f64 {
+    let approach = run.closest_approach();
+    if let Some(a) = &approach {
+        eprintln!(
+            "closest approach: {:.1} between {} and {} in step {}",
+            a.gap, a.between.0, a.between.1, a.step
+        );
+    }
+    approach.map_or(f64::INFINITY, |a| a.gap)
+}
+
+/// The smallest gap between the poses the observer heard: for a peer the test clock does
+/// not move (it announces its own poses).
+fn heard_gap(seen: &Seen) -> f64 {
     if let Some((g, a, b)) = &seen.min_gap {
-        eprintln!("smallest gap seen: {g:.1} between {a} and {b}");
+        eprintln!("smallest gap heard: {g:.1} between {a} and {b}");
     }
     seen.min_gap.as_ref().map_or(f64::INFINITY, |(g, _, _)| *g)
 }
@@ -102,10 +118,11 @@ async fn head_on_in_an_aisle() {
     let separation = f.vehicle.separation;
     let run = InProcessFleet::start(f, &[], Method::Cape).await;
     run.wait_for_goals(&["car_1", "car_2"], EPISODE).await;
-    let (sessions, gap, decisions) = run.observer.with(|s| {
+    let (sessions, decisions) = run.observer.with(|s| {
         assert_sessions_well_formed(s);
-        (opens(s), min_gap(s), s.decisions.len())
+        (opens(s), s.decisions.len())
     });
+    let gap = closest_gap(&run);
     let reports = run.stop().await;
     assert!(!sessions.is_empty(), "the two cars negotiated");
     let first = &sessions[0];
@@ -142,10 +159,11 @@ async fn crossing_at_an_aisle_end() {
     );
     let run = InProcessFleet::start(f, &[], Method::Cape).await;
     run.wait_for_goals(&["car_1", "car_2"], EPISODE).await;
-    let (sessions, gap) = run.observer.with(|s| {
+    let sessions = run.observer.with(|s| {
         assert_sessions_well_formed(s);
-        (opens(s), min_gap(s))
+        opens(s)
     });
+    let gap = closest_gap(&run);
     run.stop().await;
     assert!(!sessions.is_empty(), "the crossing cars negotiated");
     assert!(gap > 0.0, "vehicles touched: gap {gap}");
@@ -157,10 +175,8 @@ async fn three_cars() {
     let run = InProcessFleet::start(f, &[], Method::Cape).await;
     run.wait_for_goals(&["car_1", "car_2", "car_3"], EPISODE)
         .await;
-    let gap = run.observer.with(|s| {
-        assert_sessions_well_formed(s);
-        min_gap(s)
-    });
+    run.observer.with(assert_sessions_well_formed);
+    let gap = closest_gap(&run);
     run.stop().await;
     assert!(gap > 0.0, "vehicles touched: gap {gap}");
 }
@@ -192,10 +208,12 @@ async fn a_peer_killed_mid_session() {
     let at_kill = run.observer.with(|s| format!("{:?}", s.latest));
     eprintln!("car_2 killed at step {}; last poses {at_kill}", run.step());
     run.wait_for_goals(&["car_1"], EPISODE).await;
-    let (sessions, gap) = run.observer.with(|s| {
+    let sessions = run.observer.with(|s| {
         assert_sessions_well_formed(s);
-        (opens(s), min_gap(s))
+        opens(s)
     });
+    // The killed car stands where it died, in the record as on the lot.
+    let gap = closest_gap(&run);
     let reports = run.stop().await;
     assert!(
         sessions
@@ -245,9 +263,11 @@ async fn a_peer_that_never_answers() {
     });
     run.go().await;
     run.wait_for_goals(&["car_1"], EPISODE).await;
+    // The silent peer is not on the test clock: its poses are what there is (and it stands
+    // still, so a late one is still where it stood).
     let (sessions, gap) = run.observer.with(|s| {
         assert_sessions_well_formed(s);
-        (opens(s), min_gap(s))
+        (opens(s), heard_gap(s))
     });
     let _ = stop.0.send(true);
     let _ = within("announcer", announcer).await;

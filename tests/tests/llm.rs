@@ -299,12 +299,9 @@ async fn a_whole_episode_with_the_mocked_llm() {
     let separation = fleet.vehicle.separation;
     let run = InProcessFleet::start(fleet, &[], Method::Cape).await;
     run.wait_for_goals(&["car_1", "car_2"], EPISODE).await;
-    let (decisions, gap) = run.observer.with(|s| {
-        (
-            s.decisions.clone(),
-            s.min_gap.as_ref().map_or(f64::INFINITY, |g| g.0),
-        )
-    });
+    let decisions = run.observer.with(|s| s.decisions.clone());
+    // Where the bodies truly stood (a pose heard late would pair with a later one).
+    let gap = run.closest_approach().map_or(f64::INFINITY, |a| a.gap);
     let reports = run.stop().await;
 
     assert!(gap >= separation * 0.5, "vehicles came within {gap:.1}");
