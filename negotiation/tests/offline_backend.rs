@@ -362,3 +362,33 @@ fn a_remembered_route_answers_as_a_fresh_backend_would() {
     }
     assert_eq!(checked, 12);
 }
+
+#[test]
+fn every_backend_in_the_process_shares_one_cost_map() {
+    // Agents in one process (the simulator's `--in-process` fleet) each have a backend; the
+    // cost map of one map and vehicle is built once for all of them, even when they all
+    // ask at once, and it is the cost map a fresh build gives.
+    let map = parking_lot();
+    let v = VehicleParams::default();
+    let world = World::new(&map, v);
+    let maps: Vec<_> = std::thread::scope(|scope| {
+        let asks: Vec<_> = (0..6)
+            .map(|_| scope.spawn(|| OfflineBackend::new().costmap(&world)))
+            .collect();
+        asks.into_iter()
+            .map(|a| a.join().expect("a backend"))
+            .collect()
+    });
+    for m in &maps[1..] {
+        assert!(std::sync::Arc::ptr_eq(&maps[0], m), "one cost map");
+    }
+    assert_eq!(*maps[0], CostMap::new(&map, &v));
+    // Another vehicle (a wider margin round it) is another cost map.
+    let wide = VehicleParams {
+        safety_margin: v.safety_margin + 20.0,
+        ..v
+    };
+    let other = OfflineBackend::new().costmap(&World::new(&map, wide));
+    assert!(!std::sync::Arc::ptr_eq(&maps[0], &other));
+    assert_eq!(*other, CostMap::new(&map, &wide));
+}

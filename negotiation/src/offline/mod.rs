@@ -26,7 +26,9 @@
 //! Deterministic (same context, same output, on every machine), no I/O, no clock, no
 //! randomness; total: hostile utterance text, empty member lists, non-finite poses or a map
 //! without places give an answer or a [`BackendError`], never a panic. Cost maps are cached
-//! per map and vehicle inside the backend; shared routes by everything they are computed
+//! per map and vehicle for the whole process (a cost map is a function of the two alone, and
+//! 24 agents in one process would otherwise each build the same one); shared routes by
+//! everything they are computed
 //! from, costs from a point by the point, cues by the utterance's text (all behind mutexes,
 //! so it is `Send + Sync`): a remembered answer is the answer the computation would give.
 
@@ -55,7 +57,7 @@ use cape_planner::geom::{Point, Pose, VehicleParams};
 use cape_planner::map::{Map, Place};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 use utterance::{compose_utterance, direction_phrase, Proposal};
 
 /// The offline backend's settings.
@@ -83,11 +85,11 @@ impl Default for OfflineConfig {
     }
 }
 
-/// The embedded deterministic backend. Cheap to create; keeps a cache of cost maps.
+/// The embedded deterministic backend. Cheap to create; its cost maps come from a cache the
+/// whole process shares.
 #[derive(Debug, Default)]
 pub struct OfflineBackend {
     config: OfflineConfig,
-    cache: Mutex<Vec<(Map, VehicleParams, Arc<CostMap>)>>,
     routes: Memo<SharedRoute, ROUTE_MEMO_SIZE>,
     costs: Memo<CostsFrom, COSTS_MEMO_SIZE>,
     cues: Memo<(String, UtteranceCues), CUES_MEMO_SIZE>,
@@ -121,8 +123,20 @@ impl<E, const N: usize> Memo<E, N> {
     }
 }
 
-/// How many cost maps the cache keeps.
+/// How many cost maps the process-wide cache keeps.
 const CACHE_SIZE: usize = 4;
+
+/// The process-wide cost maps, oldest first. An entry is made (under the lock) before its
+/// map is built (outside it): backends asking for the same map at once wait for the one
+/// build, and a build blocks no one asking for another map.
+static COSTMAPS: Mutex<Vec<CostMapEntry>> = Mutex::new(Vec::new());
+
+/// One map and vehicle's cost map, built once.
+struct CostMapEntry {
+    map: Map,
+    vehicle: VehicleParams,
+    built: Arc<OnceLock<Arc<CostMap>>>,
+}
 
 /// How many shared routes the memo keeps: a round of a large session asks for every
 /// member's route several times over (each turn's utterance, the instruction, the program),
@@ -168,7 +182,6 @@ impl OfflineBackend {
     pub fn with_config(config: OfflineConfig) -> OfflineBackend {
         OfflineBackend {
             config,
-            cache: Mutex::new(vec![]),
             routes: Memo::default(),
             costs: Memo::default(),
             cues: Memo::default(),
@@ -180,21 +193,31 @@ impl OfflineBackend {
         &self.config
     }
 
-    /// The cost map of `world` (computed on first use, then cached).
+    /// The cost map of `world`'s map and vehicle: computed on first use in the process, then
+    /// shared by every backend.
     pub fn costmap(&self, world: &World) -> Arc<CostMap> {
-        let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
-        if let Some((_, _, cm)) = cache
-            .iter()
-            .find(|(m, v, _)| m == world.map() && v == world.vehicle())
-        {
-            return Arc::clone(cm);
-        }
-        let cm = Arc::new(CostMap::new(world.map(), world.vehicle()));
-        if cache.len() >= CACHE_SIZE {
-            cache.remove(0);
-        }
-        cache.push((world.map().clone(), *world.vehicle(), Arc::clone(&cm)));
-        cm
+        let built = {
+            let mut cache = COSTMAPS.lock().unwrap_or_else(|e| e.into_inner());
+            match cache
+                .iter()
+                .find(|e| &e.map == world.map() && &e.vehicle == world.vehicle())
+            {
+                Some(e) => Arc::clone(&e.built),
+                None => {
+                    if cache.len() >= CACHE_SIZE {
+                        cache.remove(0);
+                    }
+                    let built = Arc::new(OnceLock::new());
+                    cache.push(CostMapEntry {
+                        map: world.map().clone(),
+                        vehicle: *world.vehicle(),
+                        built: Arc::clone(&built),
+                    });
+                    built
+                }
+            }
+        };
+        Arc::clone(built.get_or_init(|| Arc::new(CostMap::new(world.map(), world.vehicle()))))
     }
 
     /// The cues of every member's latest utterance, in member order.
