@@ -23,6 +23,14 @@ struct Car {
     history: Vec<Pose>,
 }
 
+/// The parking lot fixture, the default vehicle, and their world.
+fn lot() -> (cape_planner::map::Map, VehicleParams, World) {
+    let map = parking_lot();
+    let v = VehicleParams::default();
+    let world = World::new(&map, v);
+    (map, v, world)
+}
+
 fn situation<'a>(world: &'a World, cars: &[Car], me: usize, said: &[Spoken]) -> Situation<'a> {
     let map = world.map();
     let mine = &cars[me];
@@ -82,9 +90,7 @@ fn crossing(v: &VehicleParams) -> [Car; 2] {
 
 #[test]
 fn two_cars_negotiate_a_crossing_and_agree() {
-    let map = parking_lot();
-    let v = VehicleParams::default();
-    let world = World::new(&map, v);
+    let (map, v, world) = lot();
     let cm = CostMap::new(&map, &v);
     let cars = crossing(&v);
     let backend = OfflineBackend::new();
@@ -189,9 +195,7 @@ fn two_cars_negotiate_a_crossing_and_agree() {
 
 #[test]
 fn token_usage_is_zero_and_hostile_text_is_survived() {
-    let map = parking_lot();
-    let v = VehicleParams::default();
-    let world = World::new(&map, v);
+    let (_, _, world) = lot();
     let cars = [
         Car {
             id: "car_1",
@@ -245,9 +249,7 @@ fn token_usage_is_zero_and_hostile_text_is_survived() {
 /// way goes to one that can use it.
 #[test]
 fn a_car_with_no_way_through_waits_instead_of_going_first() {
-    let map = parking_lot();
-    let v = VehicleParams::default();
-    let world = World::new(&map, v);
+    let (map, v, world) = lot();
     let cm = CostMap::new(&map, &v);
     // Head-on in the north aisle: car_1 eastbound to spot 4, car_2 westbound to spot 1.
     let cars = [
@@ -284,9 +286,7 @@ fn a_car_with_no_way_through_waits_instead_of_going_first() {
 /// fresh backend gives.
 #[test]
 fn a_remembered_route_answers_as_a_fresh_backend_would() {
-    let map = parking_lot();
-    let v = VehicleParams::default();
-    let world = World::new(&map, v);
+    let (map, v, world) = lot();
     let cm = CostMap::new(&map, &v);
     let mut cars: Vec<Car> = crossing(&v).into();
     cars.push(Car {
@@ -368,9 +368,7 @@ fn every_backend_in_the_process_shares_one_cost_map() {
     // Agents in one process (the simulator's `--in-process` fleet) each have a backend; the
     // cost map of one map and vehicle is built once for all of them, even when they all
     // ask at once, and it is the cost map a fresh build gives.
-    let map = parking_lot();
-    let v = VehicleParams::default();
-    let world = World::new(&map, v);
+    let (map, v, world) = lot();
     let maps: Vec<_> = std::thread::scope(|scope| {
         let asks: Vec<_> = (0..6)
             .map(|_| scope.spawn(|| OfflineBackend::new().costmap(&world)))

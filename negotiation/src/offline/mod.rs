@@ -28,9 +28,9 @@
 //! without places give an answer or a [`BackendError`], never a panic. Cost maps are cached
 //! per map and vehicle for the whole process (a cost map is a function of the two alone, and
 //! 24 agents in one process would otherwise each build the same one); shared routes by
-//! everything they are computed
-//! from, costs from a point by the point, cues by the utterance's text (all behind mutexes,
-//! so it is `Send + Sync`): a remembered answer is the answer the computation would give.
+//! everything they are computed from, costs from a point by the point, cues by the
+//! utterance's text (all behind mutexes, so it is `Send + Sync`): a remembered answer is the
+//! answer the computation would give.
 
 pub mod condition;
 pub mod goals;
