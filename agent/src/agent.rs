@@ -212,8 +212,18 @@ const LOST_TRUST_MS: u64 = 3_000;
 /// decides without them.
 const POSE_BARRIER: Duration = Duration::from_millis(10_000);
 
+/// At most how many queued inbound messages the loop takes after the one it woke for,
+/// before it acts on them.
+const INBOUND_BURST: usize = 64;
+
 /// How often, waiting at the pose barrier, a vehicle announces its pose again.
 const REANNOUNCE: Duration = Duration::from_millis(50);
+
+/// How often a vehicle announces its pose again once it has every peer's pose of the step
+/// (it negotiates or plans): a peer then lacks its pose only if that one was lost, and the
+/// whole fleet re-announcing every [`REANNOUNCE`] through a long negotiation would be
+/// traffic on its critical path (24 cars: 576 deliveries each time).
+const REANNOUNCE_PAST_BARRIER: Duration = Duration::from_millis(250);
 
 /// Live: how often a vehicle pings its peers' clocks (each answers at once): the answers
 /// bound how old each peer's poses are, link by link ([`crate::peers::ClockBound`]).
@@ -574,13 +584,18 @@ impl Vehicle {
             tokio::select! {
                 biased;
                 () = &mut shutdown => break,
-                Some(ev) = inbound.recv() => match ev {
-                    Inbound::Clock(c) => self.on_clock(c, link).await,
-                    ev => {
-                        let actions = self.on_inbound(ev);
-                        self.run_actions(actions, link).await;
+                Some(ev) = inbound.recv() => {
+                    self.take_inbound(ev, link).await;
+                    // What came in a burst (a step's poses, one Zenoh batch) is taken whole
+                    // before the loop re-arms its timers and tries to act: once per burst,
+                    // not once per message (bounded, so shutdown stays prompt).
+                    for _ in 0..INBOUND_BURST {
+                        match inbound.try_recv() {
+                            Ok(ev) => self.take_inbound(ev, link).await,
+                            Err(_) => break,
+                        }
                     }
-                },
+                }
                 Some(done) = jobs.recv() => {
                     let actions = self.on_job(done, link).await;
                     self.run_actions(actions, link).await;
@@ -604,6 +619,16 @@ impl Vehicle {
         Ok(())
     }
 
+    async fn take_inbound(&mut self, ev: Inbound, link: &Link) {
+        match ev {
+            Inbound::Clock(c) => self.on_clock(c, link).await,
+            ev => {
+                let actions = self.on_inbound(ev);
+                self.run_actions(actions, link).await;
+            }
+        }
+    }
+
     /// The next time the loop must wake without input: the negotiator's timer, or the end
     /// of the pose barrier.
     fn wake_deadline(&self) -> Option<Millis> {
@@ -617,7 +642,7 @@ impl Vehicle {
             .filter(|end| *end > Instant::now())
             .map(at);
         let announce = match (self.lockstep, self.announced_at) {
-            (true, Some(t)) => Some(at(t + REANNOUNCE)),
+            (true, Some(t)) => Some(at(t + self.reannounce_every())),
             _ => None,
         };
         let ping = match (self.lockstep, self.pinged_at) {
@@ -636,7 +661,8 @@ impl Vehicle {
     /// listened (one that started late, or whose Zenoh routes were not complete), so no
     /// vehicle waits out its barrier, and the world its deadline, for a pose that was lost.
     async fn reannounce(&mut self, link: &Link) {
-        let due = self.announced_at.is_some_and(|t| t.elapsed() >= REANNOUNCE);
+        let every = self.reannounce_every();
+        let due = self.announced_at.is_some_and(|t| t.elapsed() >= every);
         if !self.lockstep || !due {
             return;
         }
@@ -647,6 +673,15 @@ impl Vehicle {
             tracing::warn!(error = %e, "publishing the pose");
         }
         self.announced_at = Some(Instant::now());
+    }
+
+    /// Lockstep: the interval of [`reannounce`](Self::reannounce): short while this vehicle
+    /// still waits at its pose barrier, long once it has the step's poses.
+    fn reannounce_every(&self) -> Duration {
+        match self.pending {
+            Some(s) if !self.poses_in(s.step) => REANNOUNCE,
+            _ => REANNOUNCE_PAST_BARRIER,
+        }
     }
 
     /// Live: pings every peer's clock, once every [`CLOCK_PING`].
@@ -965,7 +1000,7 @@ impl Vehicle {
             self.jobs.clone(),
         );
         let (session, turn) = (req.session, req.turn);
-        tokio::task::spawn_blocking(move || {
+        let job = move || {
             let (text, backend) = cape::speak(&world, &snap, &langs, my_path);
             tracing::debug!(?backend, %text, "utterance");
             let _ = tx.send(JobDone::Utterance {
@@ -974,7 +1009,15 @@ impl Vehicle {
                 text,
                 backend,
             });
-        });
+        };
+        // The turns of a session are a chain, each speaker waiting for the one before: the
+        // offline utterance (well under a millisecond) is written here, saving the chain two
+        // hand-offs between threads per turn; a model's goes to the blocking pool.
+        if self.languages.speaks_offline() {
+            job();
+        } else {
+            tokio::task::spawn_blocking(job);
+        }
     }
 
     /// Utterances as the language steps see them, with any operator instructions first.

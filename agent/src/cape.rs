@@ -195,6 +195,12 @@ impl Languages {
         }
     }
 
+    /// Is the utterance step served by the embedded offline backend (no model, no network:
+    /// it answers in well under a millisecond)?
+    pub fn speaks_offline(&self) -> bool {
+        self.is_offline(self.utterance.as_ref())
+    }
+
     /// Tokens used by all the step backends together.
     pub fn tokens(&self) -> u64 {
         let mut seen: Vec<*const ()> = vec![];

@@ -8,6 +8,24 @@
 
 use std::path::{Path, PathBuf};
 
+/// The threads of Zenoh's own runtimes, unless the user sets `ZENOH_RUNTIME`: every one of
+/// them (transmit, application, acceptor, network) handed over to the receive runtime and its
+/// two threads. Zenoh's default is six threads in five runtimes; on a laptop of two cores,
+/// with the agents' and the simulator's own threads beside them, every message then crossed
+/// threads that waited for a core (the figures: docs/BENCHMARKS.md, "seventh session").
+pub const ZENOH_RUNTIME_DEFAULT: &str =
+    "(tx: (handover: rx), app: (handover: rx), acc: (handover: rx), net: (handover: rx))";
+
+/// Sets [`ZENOH_RUNTIME_DEFAULT`] as `ZENOH_RUNTIME` when the user has not set it. Zenoh
+/// reads the variable once, when it first starts a runtime, so call this first thing in
+/// `main`, before any thread is started (setting the environment is not safe once threads
+/// may read it).
+pub fn use_default_zenoh_runtime() {
+    if std::env::var_os("ZENOH_RUNTIME").is_none() {
+        std::env::set_var("ZENOH_RUNTIME", ZENOH_RUNTIME_DEFAULT);
+    }
+}
+
 /// The laptop default: peers on loopback meeting at a rendezvous port, no multicast. The
 /// same text as `fleet_configs/zenoh/laptop.json5`, built in so the binary needs no file.
 pub const LAPTOP_CONFIG: &str = include_str!("../../fleet_configs/zenoh/laptop.json5");

@@ -127,6 +127,9 @@ impl Message for Pose {
     fn seq(&self) -> u64 {
         self.seq
     }
+    fn version(&self) -> u32 {
+        self.v
+    }
     fn key_id(&self) -> Option<&str> {
         Some(self.id.as_str())
     }
@@ -225,6 +228,9 @@ impl Message for ClockSync {
     fn seq(&self) -> u64 {
         self.seq
     }
+    fn version(&self) -> u32 {
+        self.v
+    }
     fn key_id(&self) -> Option<&str> {
         Some(self.id.as_str())
     }
@@ -271,6 +277,13 @@ impl Message for SessionMsg {
             SessionMsg::Open(m) => m.seq,
             SessionMsg::Utterance(m) => m.seq,
             SessionMsg::Close(m) => m.seq,
+        }
+    }
+    fn version(&self) -> u32 {
+        match self {
+            SessionMsg::Open(m) => m.v,
+            SessionMsg::Utterance(m) => m.v,
+            SessionMsg::Close(m) => m.v,
         }
     }
     fn key_id(&self) -> Option<&str> {

@@ -67,6 +67,9 @@ impl Message for Command {
     fn seq(&self) -> u64 {
         self.seq
     }
+    fn version(&self) -> u32 {
+        self.v
+    }
     fn key_id(&self) -> Option<&str> {
         Some(self.id.as_str())
     }

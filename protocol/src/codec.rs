@@ -5,8 +5,9 @@
 //!
 //! 1. size: at most [`Message::MAX_BYTES`] bytes ([`DecodeError::Oversized`]);
 //! 2. syntax: a JSON object ([`DecodeError::Malformed`]);
-//! 3. version: `"v"` equals [`PROTOCOL_VERSION`] ([`DecodeError::UnknownVersion`]), checked
-//!    before the fields so that a future version with other fields is reported as such;
+//! 3. version: `"v"` equals [`PROTOCOL_VERSION`] ([`DecodeError::UnknownVersion`]), judged
+//!    before the fields so that a future version with other fields is reported as such
+//!    (the bytes are read once when they are a valid message, twice when they are not);
 //! 4. fields: the message's schema ([`DecodeError::Malformed`], with serde's text);
 //! 5. invariants: e.g. a session open's members sorted and its id derived by the rule
 //!    ([`DecodeError::Invalid`]);
@@ -79,6 +80,9 @@ pub trait Message: Serialize + DeserializeOwned {
     /// The sender's sequence number (`"seq"`).
     fn seq(&self) -> u64;
 
+    /// The protocol version the message carries (`"v"`).
+    fn version(&self) -> u32;
+
     /// The id that must equal the id segment of the key the message travels on: the sender
     /// for most messages, the vehicle for a `VehicleState`, the addressee for an
     /// `Instruction`, the session for session traffic; `None` when the key has no id.
@@ -142,30 +146,21 @@ pub fn decode_with_limit<M: Message>(
             limit,
         });
     }
-    // Two passes over the bytes, neither building a JSON tree: the first checks the syntax
-    // and reads only `"v"`, so a message of another version is reported as such, not by its
-    // fields; the second reads the fields into the message.
-    let version = serde_json::from_slice::<VersionField>(bytes).map_err(|e| {
-        DecodeError::Malformed(if e.is_data() {
-            "expected a JSON object".to_string()
-        } else {
-            e.to_string()
-        })
-    })?;
-    match version.0 {
-        None => return Err(DecodeError::Malformed("missing field `v`".into())),
-        Some(v) => match v.as_u64() {
-            Some(v) if v == u64::from(PROTOCOL_VERSION) => {}
-            Some(v) => return Err(DecodeError::UnknownVersion(v)),
-            None => {
-                return Err(DecodeError::Malformed(format!(
-                    "field `v` must be an unsigned integer, got {v}"
-                )))
-            }
-        },
+    // One pass in the common case: the fields straight into the message, its `"v"` checked
+    // after. Only bytes that do not parse as the message take a second pass, which checks
+    // the syntax and reads `"v"` alone (building no JSON tree), so that a message of
+    // another version is reported as such, not by the fields it lacks: the errors are those
+    // of checking the version first.
+    let msg: M = match serde_json::from_slice::<M>(bytes) {
+        Ok(msg) => msg,
+        Err(fields) => {
+            check_version(bytes)?;
+            return Err(DecodeError::Malformed(fields.to_string()));
+        }
+    };
+    if msg.version() != PROTOCOL_VERSION {
+        return Err(DecodeError::UnknownVersion(u64::from(msg.version())));
     }
-    let msg: M =
-        serde_json::from_slice(bytes).map_err(|e| DecodeError::Malformed(e.to_string()))?;
     msg.validate().map_err(DecodeError::Invalid)?;
     if let (Some(key_id), Some(msg_id)) = (key_id, msg.key_id()) {
         if key_id != msg_id {
@@ -176,6 +171,27 @@ pub fn decode_with_limit<M: Message>(
         }
     }
     Ok(msg)
+}
+
+/// Checks that `bytes` are a JSON object whose `"v"` is [`PROTOCOL_VERSION`].
+fn check_version(bytes: &[u8]) -> Result<(), DecodeError> {
+    let version = serde_json::from_slice::<VersionField>(bytes).map_err(|e| {
+        DecodeError::Malformed(if e.is_data() {
+            "expected a JSON object".to_string()
+        } else {
+            e.to_string()
+        })
+    })?;
+    match version.0 {
+        None => Err(DecodeError::Malformed("missing field `v`".into())),
+        Some(v) => match v.as_u64() {
+            Some(v) if v == u64::from(PROTOCOL_VERSION) => Ok(()),
+            Some(v) => Err(DecodeError::UnknownVersion(v)),
+            None => Err(DecodeError::Malformed(format!(
+                "field `v` must be an unsigned integer, got {v}"
+            ))),
+        },
+    }
 }
 
 /// The `"v"` of a JSON object (the last one, if it is there more than once), every other

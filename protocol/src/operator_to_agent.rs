@@ -42,6 +42,9 @@ impl Message for Instruction {
     fn seq(&self) -> u64 {
         self.seq
     }
+    fn version(&self) -> u32 {
+        self.v
+    }
     fn key_id(&self) -> Option<&str> {
         Some(self.to.as_str())
     }

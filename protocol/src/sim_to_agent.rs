@@ -42,6 +42,9 @@ impl Message for Tick {
     fn seq(&self) -> u64 {
         self.seq
     }
+    fn version(&self) -> u32 {
+        self.v
+    }
     fn key_id(&self) -> Option<&str> {
         None
     }
@@ -110,6 +113,9 @@ impl Message for VehicleState {
     }
     fn seq(&self) -> u64 {
         self.seq
+    }
+    fn version(&self) -> u32 {
+        self.v
     }
     fn key_id(&self) -> Option<&str> {
         Some(self.vehicle.as_str())

@@ -39,14 +39,14 @@ use crate::world::{Action, Hold, Rejection, SimWorld};
 use cape_planner::geom::Pose as GeomPose;
 use cape_protocol::{
     decode, encode, keys, parse_key, AgentId, Command, Decision, DecodeError, FleetId, Key,
-    KeyKind, Pose, SeqCounter, Tick, VehicleState, PROTOCOL_VERSION,
+    KeyKind, Message, Pose, SeqCounter, Tick, VehicleState, PROTOCOL_VERSION,
 };
 use std::collections::{BTreeMap, BTreeSet};
 use std::future::Future;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, oneshot};
 use zenoh::sample::SampleKind;
 
 /// The simulator's sender id on every message it publishes.
@@ -203,6 +203,7 @@ pub struct Bridge {
     me: AgentId,
     vehicles: BTreeSet<AgentId>,
     events: mpsc::Receiver<Event>,
+    decoder: DecisionDecoder,
     drops: Arc<Drops>,
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
     /// Declared key expressions of the keys it hears on (see [`Bridge::open`]).
@@ -280,8 +281,15 @@ impl Bridge {
                 .map_err(zerr)?,
         );
 
-        // Decisions, for decisions.jsonl and the metrics.
-        let (f, t, d, vs) = (fleet.clone(), tx.clone(), drops.clone(), vehicles.clone());
+        // Decisions, for decisions.jsonl and the metrics: decoded by their own task (see
+        // `DecisionDecoder`), not on Zenoh's receive thread.
+        let decoder = DecisionDecoder::spawn(fleet.clone(), tx.clone(), drops.clone());
+        let (f, raw, d, vs) = (
+            fleet.clone(),
+            decoder.raw.clone(),
+            drops.clone(),
+            vehicles.clone(),
+        );
         subscribers.push(
             session
                 .declare_subscriber(KeyKind::AgentLog.subscription(&fleet))
@@ -295,9 +303,15 @@ impl Bridge {
                         d.unknown_agent.fetch_add(1, Ordering::Relaxed);
                         return;
                     }
-                    match decode::<Decision>(&sample.payload().to_bytes(), Some(id.as_str())) {
-                        Ok(x) => send(&t, &d, Event::Decision(Box::new(x))),
-                        Err(e) => d.count(key, &e),
+                    // Oversized ones are not copied (the queue holds at most its limit each).
+                    let (len, limit) = (sample.payload().len(), <Decision as Message>::MAX_BYTES);
+                    if len > limit {
+                        d.count(key, &DecodeError::Oversized { len, limit });
+                        return;
+                    }
+                    let bytes = sample.payload().to_bytes().into_owned();
+                    if raw.try_send(LogBytes::Decision(id, bytes)).is_err() {
+                        d.overflow.fetch_add(1, Ordering::Relaxed);
                     }
                 })
                 .await
@@ -368,6 +382,7 @@ impl Bridge {
                 .collect(),
             vehicles,
             events: rx,
+            decoder,
             drops,
             _subscribers: subscribers,
             _heard_keys: heard_keys,
@@ -657,6 +672,7 @@ impl Bridge {
         rec.trace
             .push(self.trace_line(world, &last_holds, last_collisions, &BTreeSet::new()));
         // Decisions that are already on their way.
+        self.decoder.flush().await;
         while let Ok(ev) = self.events.try_recv() {
             if !matches!(ev, Event::Command(..)) {
                 self.note(ev);
@@ -760,6 +776,57 @@ impl Bridge {
                 })
                 .collect(),
             collisions,
+        }
+    }
+}
+
+/// What the decision subscriber hands its decoder.
+enum LogBytes {
+    /// A decision log's payload, from the key of this vehicle.
+    Decision(AgentId, Vec<u8>),
+    /// Answer once everything sent before has been decoded.
+    Flush(oneshot::Sender<()>),
+}
+
+/// Decodes the agents' decision logs on a task of its own.
+///
+/// A decision is by far the largest message (kilobytes of waypoints, 6 KB on average in a
+/// 24-car run). Decoded in the subscriber's callback, it held up Zenoh's receive thread:
+/// the command its agent sent right after it, and every other link that thread serves (in
+/// one process, the receive threads are shared by every session). Decoded here, it costs
+/// the same, off that path. Order is kept: decisions reach the events in the order they
+/// arrived.
+struct DecisionDecoder {
+    raw: mpsc::Sender<LogBytes>,
+}
+
+impl DecisionDecoder {
+    fn spawn(fleet: FleetId, events: mpsc::Sender<Event>, drops: Arc<Drops>) -> DecisionDecoder {
+        let (raw, mut rx) = mpsc::channel::<LogBytes>(EVENT_CAPACITY);
+        tokio::spawn(async move {
+            while let Some(item) = rx.recv().await {
+                match item {
+                    LogBytes::Decision(id, bytes) => {
+                        match decode::<Decision>(&bytes, Some(id.as_str())) {
+                            Ok(x) => send(&events, &drops, Event::Decision(Box::new(x))),
+                            Err(e) => drops.count(&keys::log(&fleet, &id), &e),
+                        }
+                    }
+                    LogBytes::Flush(done) => {
+                        let _ = done.send(());
+                    }
+                }
+            }
+        });
+        DecisionDecoder { raw }
+    }
+
+    /// Waits until every decision received so far is among the events (bounded: a decoder
+    /// that is gone or stuck is not waited for).
+    async fn flush(&self) {
+        let (done, wait) = oneshot::channel();
+        if self.raw.send(LogBytes::Flush(done)).await.is_ok() {
+            let _ = tokio::time::timeout(Duration::from_secs(5), wait).await;
         }
     }
 }

@@ -17,6 +17,10 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::Duration;
 
+/// mimalloc rather than the system allocator: see the workspace manifest.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(name = "cape-agent", version, about = "The CaPE fleet vehicle agent")]
 struct Cli {
@@ -100,6 +104,8 @@ fn bad(msg: impl std::fmt::Display) -> anyhow::Error {
 }
 
 fn main() -> ExitCode {
+    // Before any thread starts.
+    cape_agent::zenoh_config::use_default_zenoh_runtime();
     let cli = Cli::parse();
     init_logging();
     let runtime = match tokio::runtime::Builder::new_multi_thread()

@@ -22,6 +22,10 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
+/// mimalloc rather than the system allocator: see the workspace manifest.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(
     name = "cape-sim",
@@ -137,6 +141,8 @@ struct BenchArgs {
 }
 
 fn main() {
+    // Before any thread starts.
+    cape_agent::zenoh_config::use_default_zenoh_runtime();
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         // Zenoh's session logs an error for data that arrives on a key expression a closing
         // peer has just undeclared: at the end of every in-process episode, and harmless.
