@@ -301,18 +301,25 @@ pub async fn run_agent(
     let negotiator = Negotiator::new(opts.id.clone(), negotiation)?;
 
     let world = Arc::new(World::new(&fleet.map, fleet.vehicle));
-    {
+    let seed = fleet.world.seed ^ opts.seed ^ fnv(opts.id.as_str());
+    let planned_ahead = {
         let (w, l) = (world.clone(), languages.clone());
+        let (from, to) = (spec.start_pose, spec.goal_pose);
+        let settings = round_settings(opts.method, seed, 0);
         // Per-map preparation off the async threads (the clearance grid, the cost-to-go
-        // fields), so the first plan does not pay for it; before the link declares this
-        // agent alive, so alive means ready (the simulator starts the clock when every
-        // agent is alive).
-        let _ = tokio::task::spawn_blocking(move || {
+        // fields), so the first plan does not pay for it; and the first plan's candidates
+        // from the fleet's start, which the first round takes if it starts there with no
+        // one in its way (every vehicle plans at the first step at once). Before the link
+        // declares this agent alive, so alive means ready (the simulator starts the clock
+        // when every agent is alive).
+        tokio::task::spawn_blocking(move || {
             w.prepare();
             l.prepare(&w);
+            Arc::new(cape::PlannedAhead::plan(&w, from, to, vec![], &settings))
         })
-        .await;
-    }
+        .await
+        .ok()
+    };
     let (tx, rx) = mpsc::channel(INBOUND_CAPACITY);
     let mut link = Link::with_session(session, fleet_id, opts.id.clone(), tx).await?;
     let goal_place = spec.goal_place(&fleet.map);
@@ -322,7 +329,6 @@ pub async fn run_agent(
     };
     let exits = goal_place.is_some_and(|p| p.kind == PlaceKind::Exit);
     let (jobs_tx, jobs_rx) = mpsc::unbounded_channel();
-    let seed = fleet.world.seed ^ opts.seed ^ fnv(opts.id.as_str());
 
     // Live, the fleet file's roster is who to wait for at the start: a peer on a slow link
     // may be heard from only after this vehicle would have set off (in lockstep the world
@@ -378,6 +384,7 @@ pub async fn run_agent(
         pinged_at: None,
         started: Instant::now(),
         seed,
+        planned_ahead,
         rounds: 0,
         report: AgentReport {
             id: opts.id.to_string(),
@@ -551,6 +558,8 @@ struct Vehicle {
     pinged_at: Option<Instant>,
     started: Instant,
     seed: u64,
+    /// The first round's candidates, planned at start (taken by the first round).
+    planned_ahead: Option<Arc<cape::PlannedAhead>>,
     rounds: u32,
     report: AgentReport,
     done: bool,
@@ -1068,6 +1077,11 @@ impl Vehicle {
         );
     }
 
+    /// The planner settings of the next round (its seed moves on with every negotiation).
+    fn round_settings(&self) -> RoundSettings {
+        round_settings(self.method, self.seed, self.report.negotiations)
+    }
+
     /// Starts a CaPE round on a blocking thread.
     fn start_round(
         &mut self,
@@ -1097,9 +1111,8 @@ impl Vehicle {
         self.heard_from_operator.clear();
         let snap = self.snapshot(members, round, utterances);
         let settings = RoundSettings {
-            method: self.method,
-            k: 3,
-            seed: self.seed ^ u64::from(self.report.negotiations).wrapping_mul(0x9E37_79B9),
+            ahead: self.planned_ahead.take(),
+            ..self.round_settings()
         };
         let (world, langs, tx) = (
             self.world.clone(),
@@ -1626,6 +1639,16 @@ impl Vehicle {
 }
 
 /// Two poses are the same to a micro-unit and a micro-degree.
+/// The planner settings of a vehicle's round after `negotiations` negotiations.
+fn round_settings(method: Method, seed: u64, negotiations: u32) -> RoundSettings {
+    RoundSettings {
+        method,
+        k: 3,
+        seed: seed ^ u64::from(negotiations).wrapping_mul(0x9E37_79B9),
+        ahead: None,
+    }
+}
+
 fn same_pose(a: &Pose, b: &Pose) -> bool {
     a.distance(b) < 1e-6 && cape_planner::geom::angle_diff_deg(a.theta, b.theta).abs() < 1e-6
 }

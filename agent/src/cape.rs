@@ -18,7 +18,7 @@ use cape_planner::dsl::{self, Limits};
 use cape_planner::fleet::{Backend, LanguageConfig, LanguageStep};
 use cape_planner::geom::{Path, Pose};
 use cape_planner::predict::{predict_peers, PeerInput};
-use cape_planner::rrt::{plan_candidates, PlanParams};
+use cape_planner::rrt::{plan_candidates, PlanError, PlanParams};
 use cape_planner::verify::{verify, PeerPath, Verified, VerifyOptions};
 use cape_protocol::{Backends, StepBackend};
 use std::sync::Arc;
@@ -361,7 +361,7 @@ impl RoundPlan {
 }
 
 /// Planner settings a round uses.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct RoundSettings {
     /// The method.
     pub method: Method,
@@ -369,6 +369,68 @@ pub struct RoundSettings {
     pub k: usize,
     /// Planner seed (the agent mixes in its id and the round so vehicles differ).
     pub seed: u64,
+    /// Candidates planned before the round, taken if its planner inputs are theirs.
+    pub ahead: Option<Arc<PlannedAhead>>,
+}
+
+impl RoundSettings {
+    /// The planner's parameters for these settings.
+    fn plan_params(&self) -> PlanParams {
+        PlanParams {
+            k: self.k.max(1),
+            seed: self.seed,
+            single_path: self.method == Method::CapeSinglePath,
+            ..PlanParams::default()
+        }
+    }
+}
+
+/// A round's candidates planned before the round: an agent plans its first route while the
+/// fleet starts, so that the first step (every vehicle planning at once) does not wait for
+/// it. The planner is a function of its inputs alone (its sampler is seeded), so a round
+/// whose inputs are exactly these gets what it would have planned itself, and any other
+/// round plans as usual.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannedAhead {
+    from: Pose,
+    to: Pose,
+    blockers: Vec<Pose>,
+    params: PlanParams,
+    planned: Result<Vec<Path>, PlanError>,
+}
+
+impl PlannedAhead {
+    /// Plans the candidates from `from` to `to` around `blockers` with `settings`.
+    pub fn plan(
+        world: &World,
+        from: Pose,
+        to: Pose,
+        blockers: Vec<Pose>,
+        settings: &RoundSettings,
+    ) -> PlannedAhead {
+        let params = settings.plan_params();
+        let planned = plan_candidates(world, from, to, &blockers, &params)
+            .map(|c| c.into_iter().map(|c| c.path).collect());
+        PlannedAhead {
+            from,
+            to,
+            blockers,
+            params,
+            planned,
+        }
+    }
+
+    /// The candidates, if they were planned for exactly these inputs.
+    fn for_inputs(
+        &self,
+        from: Pose,
+        to: Pose,
+        blockers: &[Pose],
+        params: &PlanParams,
+    ) -> Option<Result<Vec<Path>, PlanError>> {
+        (self.from == from && self.to == to && self.blockers == blockers && self.params == *params)
+            .then(|| self.planned.clone())
+    }
 }
 
 /// Runs one CaPE round (see the module docs). Never fails: whatever goes wrong ends in a
@@ -437,14 +499,20 @@ pub fn plan_round(
     let candidates: Vec<Path> = match &snap.my_goal {
         None => vec![vec![snap.my_pose]],
         Some(goal) => {
-            let params = PlanParams {
-                k: settings.k.max(1),
-                seed: settings.seed,
-                single_path: settings.method == Method::CapeSinglePath,
-                ..PlanParams::default()
-            };
-            match plan_candidates(world, snap.my_pose, goal.pose, &staying, &params) {
-                Ok(c) => c.into_iter().map(|c| c.path).collect(),
+            let params = settings.plan_params();
+            let ahead = settings
+                .ahead
+                .as_ref()
+                .and_then(|a| a.for_inputs(snap.my_pose, goal.pose, &staying, &params));
+            if ahead.is_some() {
+                tracing::debug!(me = %snap.me, "candidates planned ahead");
+            }
+            let planned = ahead.unwrap_or_else(|| {
+                plan_candidates(world, snap.my_pose, goal.pose, &staying, &params)
+                    .map(|c| c.into_iter().map(|c| c.path).collect())
+            });
+            match planned {
+                Ok(c) => c,
                 Err(e) => {
                     notes.push(format!("planner: {e}; staying put"));
                     vec![vec![snap.my_pose]]
@@ -570,6 +638,90 @@ pub fn speak(
             let mut rec = StepBackend::new("none");
             rec.fallback = Some(e.to_string());
             ("I have nothing to add.".to_string(), rec)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cape_negotiation::backend::Goal;
+    use cape_planner::fleet::Fleet;
+
+    /// car_1 of the shipped two-car fleet alone at its start, as at the first step.
+    fn first_step() -> (World, Snapshot) {
+        let dir = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../fleet_configs"));
+        let fleet = Fleet::load(dir.join("parking_lot_2car.toml")).expect("fleet");
+        let me = fleet.agent("car_1").expect("car_1");
+        let snap = Snapshot {
+            me: "car_1".into(),
+            my_pose: me.start_pose,
+            my_history: vec![me.start_pose],
+            my_goal: Some(Goal {
+                pose: me.goal_pose,
+                place: None,
+            }),
+            peers: vec![],
+            members: vec!["car_1".into()],
+            round: 0,
+            utterances: vec![],
+            obstacles: vec![],
+        };
+        (World::new(&fleet.map, fleet.vehicle), snap)
+    }
+
+    fn settings(ahead: Option<PlannedAhead>) -> RoundSettings {
+        RoundSettings {
+            method: Method::Cape,
+            k: 3,
+            seed: 11,
+            ahead: ahead.map(Arc::new),
+        }
+    }
+
+    #[test]
+    fn a_round_takes_candidates_planned_ahead_for_its_inputs_only() {
+        let (world, snap) = first_step();
+        let goal = snap.my_goal.as_ref().expect("goal").pose;
+        let langs = Languages::offline();
+        let alone = plan_round(&world, &snap, &langs, settings(None));
+        assert!(!alone.candidates.is_empty());
+
+        // Planned ahead for exactly the round's inputs: the same round.
+        let ahead = PlannedAhead::plan(&world, snap.my_pose, goal, vec![], &settings(None));
+        let taken = plan_round(&world, &snap, &langs, settings(Some(ahead.clone())));
+        assert_eq!(taken.candidates, alone.candidates);
+        assert_eq!(taken.timeline, alone.timeline);
+
+        // Taken, not planned again: candidates swapped in behind the same inputs are what the
+        // round works with.
+        let stay = vec![vec![snap.my_pose]];
+        assert_ne!(alone.candidates, stay);
+        let mut swapped = ahead.clone();
+        swapped.planned = Ok(stay.clone());
+        let used = plan_round(&world, &snap, &langs, settings(Some(swapped)));
+        assert_eq!(used.candidates, stay);
+
+        // For other inputs (a blocker, another seed, another start), ignored.
+        let mut blocker = snap.my_pose;
+        blocker.x += 5000.0;
+        for other in [
+            PlannedAhead::plan(&world, snap.my_pose, goal, vec![blocker], &settings(None)),
+            PlannedAhead::plan(
+                &world,
+                snap.my_pose,
+                goal,
+                vec![],
+                &RoundSettings {
+                    seed: 12,
+                    ..settings(None)
+                },
+            ),
+        ] {
+            let mut other = other;
+            other.planned = Ok(stay.clone());
+            let ignored = plan_round(&world, &snap, &langs, settings(Some(other)));
+            assert_eq!(ignored.candidates, alone.candidates);
         }
     }
 }

@@ -836,3 +836,54 @@ fn send(tx: &mpsc::Sender<Event>, drops: &Drops, ev: Event) {
         drops.overflow.fetch_add(1, Ordering::Relaxed);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn decision_bytes(id: &str, seq: u64) -> Vec<u8> {
+        format!(
+            r#"{{"v":1,"id":"{id}","seq":{seq},"step":{seq},"session":null,"utterances":[],"inferred_goals":[],"instruction":"","program":"select_path(0, \"{id}\")","backend":{{}},"report":{{"candidates":[]}}}}"#
+        )
+        .into_bytes()
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn decisions_come_decoded_in_order_and_a_flush_waits_for_them_all() {
+        let fleet = FleetId::new("test").expect("fleet id");
+        let (tx, mut events) = mpsc::channel(EVENT_CAPACITY);
+        let drops = Arc::new(Drops::default());
+        let decoder = DecisionDecoder::spawn(fleet, tx, drops.clone());
+        let car = AgentId::new("car_1").expect("id");
+        for seq in 0..300 {
+            let raw = match seq % 100 {
+                // Hostile ones among them: not JSON, and a decision claiming another sender.
+                7 => b"{not json".to_vec(),
+                8 => decision_bytes("car_2", seq),
+                _ => decision_bytes("car_1", seq),
+            };
+            // All on car_1's key.
+            decoder
+                .raw
+                .send(LogBytes::Decision(car.clone(), raw))
+                .await
+                .expect("decoder running");
+        }
+        decoder.flush().await;
+        // Everything sent before the flush is among the events already: nothing in flight.
+        let mut seqs = vec![];
+        while let Ok(ev) = events.try_recv() {
+            match ev {
+                Event::Decision(d) => {
+                    assert_eq!(d.id, car);
+                    seqs.push(d.seq);
+                }
+                _ => panic!("only decisions were sent"),
+            }
+        }
+        let expected: Vec<u64> = (0..300).filter(|s| s % 100 != 7 && s % 100 != 8).collect();
+        assert_eq!(seqs, expected, "every good decision, in the order it came");
+        assert_eq!(drops.malformed.load(Ordering::Relaxed), 3);
+        assert_eq!(drops.spoofed.load(Ordering::Relaxed), 3);
+    }
+}

@@ -67,6 +67,8 @@ pub async fn open_peer(endpoints: &[String]) -> Session {
 pub struct Seen {
     /// Every pose, in arrival order.
     pub poses: Vec<cape_protocol::Pose>,
+    /// When each pose arrived.
+    pub pose_times: Vec<Instant>,
     /// The latest pose of each vehicle in the world.
     pub latest: BTreeMap<String, Pose>,
     /// Vehicles that left through the exit.
@@ -166,6 +168,7 @@ impl Observer {
                         }
                         seen.latest.insert(id.to_string(), pose);
                         seen.poses.push(p);
+                        seen.pose_times.push(Instant::now());
                     }),
             )
             .await

@@ -12,7 +12,7 @@ use cape_agent::Method;
 use cape_planner::fleet::Fleet;
 use cape_protocol::{encode, AgentId, SessionMsg, PROTOCOL_VERSION};
 use cape_tests::{fleet_configs, pose_key, within, InProcessFleet, Seen};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Generous: an episode takes a few seconds, but each round with a silent member waits
 /// out its turn deadline (5 s in lockstep) on the wall clock, and a loaded CI machine runs
@@ -265,9 +265,9 @@ async fn a_peer_that_never_answers() {
     run.wait_for_goals(&["car_1"], EPISODE).await;
     // The silent peer is not on the test clock: its poses are what there is (and it stands
     // still, so a late one is still where it stood).
-    let (sessions, gap) = run.observer.with(|s| {
+    let (sessions, gap, reannounced) = run.observer.with(|s| {
         assert_sessions_well_formed(s);
-        (opens(s), heard_gap(s))
+        (opens(s), heard_gap(s), reannounced_gaps(s, "car_1"))
     });
     let _ = stop.0.send(true);
     let _ = within("announcer", announcer).await;
@@ -283,6 +283,36 @@ async fn a_peer_that_never_answers() {
         "car_1 opened a session with the silent peer"
     );
     assert!(gap > 0.0, "car_1 touched the silent peer: gap {gap}");
+    // car_1 held its step through the silent peer's turn (5 s): past its pose barrier, it
+    // announced that step's pose again now and then, not every 50 ms.
+    assert!(
+        reannounced.len() >= 5,
+        "car_1 re-announced a held step's pose: {reannounced:?}"
+    );
+    let quickest = reannounced.iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(
+        quickest >= 150.0,
+        "re-announced past the barrier every {quickest:.0} ms (expected about 250)"
+    );
+}
+
+/// The gaps, ms, between successive arrivals of `id`'s pose for one and the same step.
+fn reannounced_gaps(seen: &Seen, id: &str) -> Vec<f64> {
+    let mut last: Option<(u64, Instant)> = None;
+    let mut gaps = vec![];
+    for (p, at) in seen.poses.iter().zip(&seen.pose_times) {
+        if p.id.as_str() != id {
+            continue;
+        }
+        let Some(step) = p.step else { continue };
+        if let Some((s, t)) = last {
+            if s == step {
+                gaps.push(at.duration_since(t).as_secs_f64() * 1000.0);
+            }
+        }
+        last = Some((step, *at));
+    }
+    gaps
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]

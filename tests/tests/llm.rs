@@ -111,6 +111,7 @@ fn settings() -> RoundSettings {
         method: Method::Cape,
         k: 3,
         seed: 7,
+        ahead: None,
     }
 }
 
