@@ -628,6 +628,8 @@ impl Vehicle {
         Ok(())
     }
 
+    /// One inbound message: a clock exchange is answered at once, anything else goes
+    /// through [`on_inbound`](Self::on_inbound) and its actions are carried out.
     async fn take_inbound(&mut self, ev: Inbound, link: &Link) {
         match ev {
             Inbound::Clock(c) => self.on_clock(c, link).await,
@@ -1638,7 +1640,6 @@ impl Vehicle {
     }
 }
 
-/// Two poses are the same to a micro-unit and a micro-degree.
 /// The planner settings of a vehicle's round after `negotiations` negotiations.
 fn round_settings(method: Method, seed: u64, negotiations: u32) -> RoundSettings {
     RoundSettings {
@@ -1649,6 +1650,7 @@ fn round_settings(method: Method, seed: u64, negotiations: u32) -> RoundSettings
     }
 }
 
+/// Two poses are the same to a micro-unit and a micro-degree.
 fn same_pose(a: &Pose, b: &Pose) -> bool {
     a.distance(b) < 1e-6 && cape_planner::geom::angle_diff_deg(a.theta, b.theta).abs() < 1e-6
 }

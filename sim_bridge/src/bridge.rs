@@ -780,6 +780,11 @@ impl Bridge {
     }
 }
 
+/// How many decision logs may wait for their decoder before new ones are dropped (counted
+/// as overflow): a fleet publishes one a round per vehicle, so this is many steps' worth,
+/// and it bounds what a flood of large payloads can hold.
+const DECISION_QUEUE: usize = 1024;
+
 /// What the decision subscriber hands its decoder.
 enum LogBytes {
     /// A decision log's payload, from the key of this vehicle.
@@ -802,7 +807,7 @@ struct DecisionDecoder {
 
 impl DecisionDecoder {
     fn spawn(fleet: FleetId, events: mpsc::Sender<Event>, drops: Arc<Drops>) -> DecisionDecoder {
-        let (raw, mut rx) = mpsc::channel::<LogBytes>(EVENT_CAPACITY);
+        let (raw, mut rx) = mpsc::channel::<LogBytes>(DECISION_QUEUE);
         tokio::spawn(async move {
             while let Some(item) = rx.recv().await {
                 match item {
