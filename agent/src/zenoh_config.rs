@@ -8,11 +8,13 @@
 
 use std::path::{Path, PathBuf};
 
-/// The threads of Zenoh's own runtimes, unless the user sets `ZENOH_RUNTIME`: every one of
-/// them (transmit, application, acceptor, network) handed over to the receive runtime and its
-/// two threads. Zenoh's default is six threads in five runtimes; on a laptop of two cores,
-/// with the agents' and the simulator's own threads beside them, every message then crossed
-/// threads that waited for a core (the figures: docs/BENCHMARKS.md, "seventh session").
+/// The threads of Zenoh's own runtimes in the simulator's process, unless the user sets
+/// `ZENOH_RUNTIME`: every one of them (transmit, application, acceptor, network) handed over
+/// to the receive runtime and its two threads. Zenoh's default is six threads in five
+/// runtimes; with every agent's session in the simulator's process (`--in-process`) on a
+/// laptop of two cores, every message then crossed threads that waited for a core (the
+/// figures: docs/BENCHMARKS.md, "seventh session"). The agent binary keeps Zenoh's default:
+/// one session per process gains little, and a live fleet's timing is not to be moved for it.
 pub const ZENOH_RUNTIME_DEFAULT: &str =
     "(tx: (handover: rx), app: (handover: rx), acc: (handover: rx), net: (handover: rx))";
 

@@ -100,8 +100,6 @@ fn bad(msg: impl std::fmt::Display) -> anyhow::Error {
 }
 
 fn main() -> ExitCode {
-    // Before any thread starts.
-    cape_agent::zenoh_config::use_default_zenoh_runtime();
     let cli = Cli::parse();
     init_logging();
     let runtime = match tokio::runtime::Builder::new_multi_thread()
