@@ -409,8 +409,7 @@ impl PlannedAhead {
         settings: &RoundSettings,
     ) -> PlannedAhead {
         let params = settings.plan_params();
-        let planned = plan_candidates(world, from, to, &blockers, &params)
-            .map(|c| c.into_iter().map(|c| c.path).collect());
+        let planned = candidate_paths(world, from, to, &blockers, &params);
         PlannedAhead {
             from,
             to,
@@ -431,6 +430,18 @@ impl PlannedAhead {
         (self.from == from && self.to == to && self.blockers == blockers && self.params == *params)
             .then(|| self.planned.clone())
     }
+}
+
+/// The paths of the planner's candidates.
+fn candidate_paths(
+    world: &World,
+    from: Pose,
+    to: Pose,
+    blockers: &[Pose],
+    params: &PlanParams,
+) -> Result<Vec<Path>, PlanError> {
+    plan_candidates(world, from, to, blockers, params)
+        .map(|c| c.into_iter().map(|c| c.path).collect())
 }
 
 /// Runs one CaPE round (see the module docs). Never fails: whatever goes wrong ends in a
@@ -508,8 +519,7 @@ pub fn plan_round(
                 tracing::debug!(me = %snap.me, "candidates planned ahead");
             }
             let planned = ahead.unwrap_or_else(|| {
-                plan_candidates(world, snap.my_pose, goal.pose, &staying, &params)
-                    .map(|c| c.into_iter().map(|c| c.path).collect())
+                candidate_paths(world, snap.my_pose, goal.pose, &staying, &params)
             });
             match planned {
                 Ok(c) => c,
