@@ -970,7 +970,9 @@ impl Vehicle {
             me: self.id.to_string(),
             my_pose: self.pose,
             my_history: self.history.iter().copied().collect(),
-            my_goal: Some(self.goal.clone()),
+            // Parked at its goal, a vehicle stays there for good (design §3): it heads
+            // nowhere, and says so.
+            my_goal: (!self.parked()).then(|| self.goal.clone()),
             peers: self
                 .peers
                 .iter()

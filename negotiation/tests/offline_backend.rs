@@ -60,6 +60,15 @@ fn situation<'a>(world: &'a World, cars: &[Car], me: usize, said: &[Spoken]) -> 
     }
 }
 
+/// `text`, said by `speaker` in round 0.
+fn spoken(speaker: &str, text: &str) -> Spoken {
+    Spoken {
+        speaker: speaker.to_string(),
+        round: 0,
+        text: text.to_string(),
+    }
+}
+
 /// A car's route to its goal from its current pose along the cost map, one waypoint per
 /// `max_step` (the test's stand-in for the planner's candidate 0 and its prediction).
 fn route(cm: &CostMap, world: &World, car: &Car) -> Vec<Pose> {
@@ -279,6 +288,81 @@ fn a_car_with_no_way_through_waits_instead_of_going_first() {
     assert!(stuck.contains("I will wait for car_2 to pass"), "{stuck}");
 }
 
+/// A goal that is no place of the map is said as a point in metres from the speaker, and
+/// the listener infers that point, to the tenth of a metre the speaker rounds to: not the
+/// place nearest the direction (here the exit, straight ahead of car_1 too).
+#[test]
+fn a_goal_that_is_no_place_is_said_and_inferred_as_a_point() {
+    let (_, v, world) = lot();
+    let cars = crossing(&v);
+    let here = *cars[0].history.last().expect("pose");
+    let goal = Pose::new(here.x + 987.0, here.y + 33.0, 0.0);
+    let backend = OfflineBackend::new();
+    let mut speaking = situation(&world, &cars, 0, &[]);
+    speaking.my_goal = Some(Goal {
+        pose: goal,
+        place: None,
+    });
+    let text = backend
+        .utterance(&UtteranceContext {
+            situation: speaking,
+            my_path: None,
+        })
+        .expect("utterance");
+    assert!(
+        text.starts_with("Heading to a point 9.9 m to the right and 0.3 m down."),
+        "{text}"
+    );
+    let said = [Spoken {
+        speaker: "car_1".into(),
+        round: 0,
+        text,
+    }];
+    let goals = backend
+        .infer_goals(&GoalContext {
+            situation: situation(&world, &cars, 1, &said),
+        })
+        .expect("goals");
+    let inferred = goals
+        .iter()
+        .find(|g| g.agent == "car_1")
+        .and_then(|g| g.goal.clone())
+        .expect("car_1's goal");
+    assert_eq!(inferred.place, None, "{goals:?}");
+    // 9.9 m and 0.3 m at 100 units a metre: 3 and 3 units off.
+    assert!(
+        (inferred.pose.x - (here.x + 990.0)).abs() < 1e-6
+            && (inferred.pose.y - (here.y + 30.0)).abs() < 1e-6,
+        "{inferred:?}"
+    );
+    assert!(inferred.pose.distance(&goal) < 5.0, "{inferred:?}");
+}
+
+/// A member that stays where it is never passes, so nobody is told to wait for it, even
+/// when it stands on another's way (the planner routes round it instead); a member that
+/// moves through the same spot is waited for.
+#[test]
+fn nobody_waits_for_a_member_that_stays() {
+    let (_, v, world) = lot();
+    let [car_1, mut car_2] = crossing(&v);
+    // car_2 stands on car_1's aisle, ahead of it, and is first in turn order.
+    car_2.history = vec![Pose::new(2900.0, 950.0, 90.0)];
+    let cars = [car_2, car_1];
+    let backend = OfflineBackend::new();
+    let plan_with = |car_2_says: &str| {
+        let said = [
+            spoken("car_2", car_2_says),
+            spoken("car_1", "Heading to the exit. I will wait for you to pass."),
+        ];
+        let plan = backend.plan(&situation(&world, &cars, 1, &said));
+        (plan.waits_for("car_1").to_vec(), plan)
+    };
+    let (waits, plan) = plan_with("Staying where I am. I will wait for you to pass.");
+    assert!(waits.is_empty(), "{plan:?}");
+    let (waits, plan) = plan_with("Heading to parking spot 5. I will wait for you to pass.");
+    assert_eq!(waits, vec!["car_2".to_string()], "{plan:?}");
+}
+
 /// The backend remembers shared routes, costs from points and utterances' cues; what it
 /// remembers must never stand in for an answer whose inputs changed. One backend taken
 /// through a run of situations (utterances added, one changed to "staying", a car seen
@@ -294,11 +378,6 @@ fn a_remembered_route_answers_as_a_fresh_backend_would() {
         goal: "2",
         history: polyline(&[(3300.0, 950.0), (2900.0, 950.0)], v.max_step),
     });
-    let spoken = |speaker: &str, text: &str| Spoken {
-        speaker: speaker.to_string(),
-        round: 0,
-        text: text.to_string(),
-    };
     let remembering = OfflineBackend::new();
     let mut said: Vec<Spoken> = vec![];
     let mut checked = 0;

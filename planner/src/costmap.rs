@@ -205,6 +205,23 @@ impl OccupancyGrid {
         Point::new((i as f64 + 0.5) * self.cell, (j as f64 + 0.5) * self.cell)
     }
 
+    /// True when every cell the segment `a`–`b` passes through is [`Cell::Free`], sampled
+    /// every quarter cell (a coarse test, for routes, not for safety: a sliver of a cell
+    /// between two samples may be missed).
+    pub fn segment_is_free(&self, a: &Point, b: &Point) -> bool {
+        let free = |p: &Point| {
+            self.cell_of(p)
+                .and_then(|(i, j)| self.get(i, j))
+                .is_some_and(|c| c == Cell::Free)
+        };
+        if !(free(a) && free(b)) {
+            return false;
+        }
+        // Both ends are in the grid, so the segment is no longer than its diagonal.
+        let samples = ((*b - *a).norm() / (0.25 * self.cell)).ceil() as usize;
+        (1..samples).all(|k| free(&(*a + (*b - *a) * (k as f64 / samples as f64))))
+    }
+
     fn index(&self, i: i64, j: i64) -> Option<usize> {
         if i < 0 || j < 0 || i as usize >= self.cols || j as usize >= self.rows {
             None
@@ -528,6 +545,22 @@ impl CostMap {
     pub fn field_to(&self, goal: Point, seed_radius: f64) -> CostToGo {
         CostToGo::new(&self.grid, goal, seed_radius)
     }
+
+    /// A route from `from` to an arbitrary point `goal`: the straight segment when every
+    /// cell along it is free (no route is shorter, and no field need be built), else the
+    /// route down [`CostMap::field_to`]`(goal, seed_radius)`. `None` when `goal` cannot be
+    /// reached from `from`.
+    pub fn route_to_point(
+        &self,
+        from: &Point,
+        goal: Point,
+        seed_radius: f64,
+    ) -> Option<Vec<Point>> {
+        if self.grid.segment_is_free(from, &goal) {
+            return Some(vec![*from, goal]);
+        }
+        self.field_to(goal, seed_radius).route(&self.grid, from)
+    }
 }
 
 #[cfg(test)]
@@ -570,6 +603,25 @@ mod tests {
                 },
             ],
         }
+    }
+
+    #[test]
+    fn a_route_to_a_point_is_straight_only_where_the_way_is_free() {
+        let m = wall_map();
+        let cm = CostMap::new(&m, &VehicleParams::default());
+        let (a, b) = (Point::new(300.0, 300.0), Point::new(700.0, 500.0));
+        assert_eq!(cm.route_to_point(&a, b, 100.0), Some(vec![a, b]));
+        // Across the wall: the field's route, round the gap at the bottom.
+        let c = Point::new(1700.0, 300.0);
+        assert!(!cm.grid().segment_is_free(&a, &c));
+        let r = cm
+            .route_to_point(&a, c, 100.0)
+            .expect("a route round the wall");
+        let field = cm.field_to(c, 100.0).route(cm.grid(), &a);
+        assert_eq!(Some(r.clone()), field);
+        assert!(r.len() > 2 && r.iter().any(|p| p.y > 700.0), "{r:?}");
+        let nowhere = Point::new(f64::NAN, 0.0);
+        assert!(!cm.grid().segment_is_free(&a, &nowhere));
     }
 
     #[test]

@@ -105,6 +105,55 @@ async fn three_cars_in_process() {
     );
 }
 
+/// 24 cars in two columns of twelve rows on a lot whose only place is the exit, every goal
+/// a bare pose 40 m ahead: each car says its goal as a point in metres and its peers infer
+/// that point (not the exit), and a car parked at its goal says it stays, so nobody waits
+/// for it. All 24 arrive.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn bare_pose_goals_are_told_and_inferred_on_a_crowded_lot() {
+    let _one = ONE_AT_A_TIME.lock().await;
+    let fleet = fixture("open_24car.toml");
+    let out = temp_dir("agents_open24");
+    let r = run(&in_process(&fleet, &out)).await.expect("run");
+    assert_clean_success(&r);
+    let decisions = jsonl(&out.join("decisions.jsonl"));
+    // car_1 starts at (400, 200) bound for (4400, 200): 40 m to the right.
+    let told = decisions.iter().any(|d| {
+        d["utterances"].as_array().is_some_and(|u| {
+            u.iter().any(|u| {
+                u["speaker"] == "car_1"
+                    && u["text"]
+                        .as_str()
+                        .is_some_and(|t| t.starts_with("Heading to a point 40 m to the right."))
+            })
+        })
+    });
+    assert!(told, "car_1 tells its goal in metres");
+    let inferred: Vec<&serde_json::Value> = decisions
+        .iter()
+        .flat_map(|d| d["inferred_goals"].as_array().into_iter().flatten())
+        .filter(|g| g["peer"] == "car_1")
+        .collect();
+    assert!(!inferred.is_empty(), "car_1's goal is inferred");
+    // Inferred as a point, not the exit (`X`), to the tenth of a metre it was told in; or,
+    // once it has parked there, as staying (no goal).
+    let mut as_the_point = 0;
+    for g in inferred {
+        if g["goal"].is_null() {
+            continue;
+        }
+        let xy: Option<Vec<f64>> = g["goal"]
+            .as_str()
+            .and_then(|t| serde_json::from_str(t).ok());
+        let near = xy.is_some_and(|p| {
+            p.len() == 2 && (p[0] - 4400.0).abs() <= 5.0 && (p[1] - 200.0).abs() <= 5.0
+        });
+        assert!(near, "{g}");
+        as_the_point += 1;
+    }
+    assert!(as_the_point > 0, "car_1's goal is inferred while it drives");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn two_cars_as_processes() {
     let _one = ONE_AT_A_TIME.lock().await;

@@ -18,7 +18,7 @@
 
 use super::utterance::{Intent, UtteranceCues};
 use cape_planner::costmap::CostMap;
-use cape_planner::geom::{Point, Pose};
+use cape_planner::geom::{heading_deg, Point, Pose};
 use cape_planner::map::{Map, PlaceKind};
 use serde::{Deserialize, Serialize};
 
@@ -70,6 +70,10 @@ pub struct GoalEstimate {
     /// True when the vehicle said it stays where it is; the ranking is then still filled
     /// in, but the goal is its current pose.
     pub staying: bool,
+    /// The point the vehicle said it is heading to, when it said one in metres from where it
+    /// stands and named no place ("a point 40 m to the right"): that point, facing the way
+    /// from here to there. It is the goal then, whatever the ranking says.
+    pub point: Option<Pose>,
 }
 
 impl GoalEstimate {
@@ -117,8 +121,12 @@ pub fn infer_goal_with<C: AsRef<[Option<f64>]>>(
         return GoalEstimate {
             ranking: vec![],
             staying,
+            point: None,
         };
     };
+    let point = cues
+        .filter(|c| !staying && c.kinds.is_empty() && c.places.is_empty())
+        .and_then(|c| said_point(map, &now, c.offset_m?));
     let travelled: f64 = track.windows(2).map(|w| w[0].distance(&w[1])).sum();
     let temperature = if params.temperature.is_finite() && params.temperature > 0.0 {
         params.temperature
@@ -194,7 +202,30 @@ pub fn infer_goal_with<C: AsRef<[Option<f64>]>>(
     GoalEstimate {
         ranking: scores,
         staying,
+        point,
     }
+}
+
+/// How many map units make a metre on `map`; 1 for a map whose figure is not a positive
+/// number (one built in code), the same for the speaker and every listener.
+pub(crate) fn units_per_meter(map: &Map) -> f64 {
+    let upm = map.units_per_meter;
+    if upm.is_finite() && upm > 0.0 {
+        upm
+    } else {
+        1.0
+    }
+}
+
+/// The pose `offset_m` metres (map frame) from `from`, facing from `from` towards it (or as
+/// `from` faces, for a zero offset); `None` when it is not finite.
+fn said_point(map: &Map, from: &Pose, offset_m: [f64; 2]) -> Option<Pose> {
+    let upm = units_per_meter(map);
+    let (dx, dy) = (offset_m[0] * upm, offset_m[1] * upm);
+    let to = Point::new(from.x + dx, from.y + dy);
+    let theta = heading_deg(&from.point(), &to).unwrap_or(from.theta);
+    let pose = Pose::new(to.x, to.y, theta);
+    pose.is_finite().then_some(pose)
 }
 
 #[cfg(test)]
@@ -258,6 +289,31 @@ mod tests {
         // only weakly, and W (also parking) competes.
         let c = parse_utterance("I'm staying here");
         assert!(infer_goal(&map, &cm, &track, Some(&c), &[], &p).staying);
+    }
+
+    #[test]
+    fn a_said_point_is_the_goal_unless_a_place_is_named() {
+        let map = open_map();
+        let cm = CostMap::new(&map, &VehicleParams::default());
+        let track = [Pose::new(1500.0, 1000.0, 0.0)];
+        let p = GoalParams::default();
+        // The exit E lies to the right too; the point is 8 m short of it.
+        let c = parse_utterance("Heading to a point 4 m to the right. I will go first.");
+        let g = infer_goal(&map, &cm, &track, Some(&c), &[], &p);
+        assert_eq!(g.point, Some(Pose::new(1900.0, 1000.0, 0.0)), "{g:?}");
+        assert_eq!(
+            g.best().map(|b| b.0),
+            Some(1),
+            "the ranking is still filled in"
+        );
+        let c = parse_utterance("Going to the exit, 12 m to the right");
+        assert_eq!(infer_goal(&map, &cm, &track, Some(&c), &[], &p).point, None);
+        let c = parse_utterance("Staying here, 3 m to the left of spot W");
+        let g = infer_goal(&map, &cm, &track, Some(&c), &[], &p);
+        assert!(g.staying && g.point.is_none(), "{g:?}");
+        let c = parse_utterance("a point 5 m up");
+        let g = infer_goal(&map, &cm, &track, Some(&c), &[], &p);
+        assert_eq!(g.point, Some(Pose::new(1500.0, 500.0, -90.0)), "{g:?}");
     }
 
     #[test]

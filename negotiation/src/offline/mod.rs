@@ -18,7 +18,8 @@
 //! member's goal, its own included, from those (never from its private goal), routes each
 //! member along the grid cost-to-go towards that goal for [`OfflineConfig::route_horizon`]
 //! steps, and calls two members in each other's way when those coarse routes come within
-//! `width + separation + 2 × safety_margin` of each other. The goal step's answers
+//! `width + separation + 2 × safety_margin` of each other (a member that stays where it is
+//! is in nobody's way: it never passes, so nobody waits for it). The goal step's answers
 //! ([`InstructionContext::inferred`], possibly from another backend) are for the planner's
 //! predictions, not for this rule.
 //!
@@ -55,10 +56,11 @@ use cape_planner::collision::World;
 use cape_planner::costmap::CostMap;
 use cape_planner::geom::{Point, Pose, VehicleParams};
 use cape_planner::map::{Map, Place};
+use goals::units_per_meter;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex, OnceLock};
-use utterance::{compose_utterance, direction_phrase, Proposal};
+use utterance::{compose_utterance, offset_phrase, Proposal};
 
 /// The offline backend's settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -328,6 +330,9 @@ impl OfflineBackend {
         );
         let route = if est.staying {
             None
+        } else if let Some(point) = est.point {
+            let seed = 0.5 * situation.world.vehicle().footprint.length;
+            cm.route_to_point(&pose.point(), point.point(), seed)
         } else {
             est.best()
                 .and_then(|(i, _)| cm.route_to_place(i, &pose.point()))
@@ -358,7 +363,11 @@ impl OfflineBackend {
                 .map(|(_, r)| r.as_slice())
         };
         derive_plan(&members, &cues, |a, b| match (route_of(a), route_of(b)) {
-            (Some(ra), Some(rb)) => instruction::routes_conflict(ra, rb, threshold),
+            (Some(ra), Some(rb)) => {
+                goes_somewhere(ra)
+                    && goes_somewhere(rb)
+                    && instruction::routes_conflict(ra, rb, threshold)
+            }
             _ => false,
         })
     }
@@ -394,6 +403,13 @@ fn members(situation: &Situation<'_>) -> Vec<String> {
         out.push(situation.me.clone());
     }
     out
+}
+
+/// False for the route of a member that stays where it is (one that said so, or parked at
+/// its goal): such a member is in nobody's way for the instruction rule, since waiting for it
+/// to pass would be waiting for ever; the planner routes round it as an obstacle instead.
+fn goes_somewhere(route: &[Point]) -> bool {
+    route.len() > 1
 }
 
 /// Two coarse routes closer than this are in each other's way.
@@ -484,9 +500,11 @@ impl LanguageBackend for OfflineBackend {
             (_, Some(goal)) if goal.pose.is_finite() => {
                 let field = match place.and_then(|pl| cm.place_index(&pl.name)) {
                     Some(i) => cm.route_to_place(i, &s.my_pose.point()),
-                    None => cm
-                        .field_to(goal.pose.point(), 0.5 * v.footprint.length)
-                        .route(cm.grid(), &s.my_pose.point()),
+                    None => cm.route_to_point(
+                        &s.my_pose.point(),
+                        goal.pose.point(),
+                        0.5 * v.footprint.length,
+                    ),
                 };
                 let pts = field.unwrap_or_else(|| vec![s.my_pose.point()]);
                 resample_points(&pts, v.max_step, self.config.route_horizon)
@@ -515,7 +533,7 @@ impl LanguageBackend for OfflineBackend {
                 continue;
             }
             let r = self.shared_route(s, &cm, m);
-            if !instruction::routes_conflict(&my_route, &r, threshold) {
+            if !goes_somewhere(&r) || !instruction::routes_conflict(&my_route, &r, threshold) {
                 continue;
             }
             in_way.push(m.clone());
@@ -569,17 +587,20 @@ impl LanguageBackend for OfflineBackend {
         };
         let text = match (place, &s.my_goal) {
             (None, Some(goal)) if goal.pose.is_finite() => {
-                // A goal that is not a named place: direction only.
-                let mut t = compose_utterance(None, &s.my_pose, &proposal, lateral, false);
-                let dir =
-                    direction_phrase(goal.pose.x - s.my_pose.x, goal.pose.y - s.my_pose.y, 100.0)
-                        .unwrap_or("nearby");
-                t = t.replacen(
+                // A goal that is not a named place: how far it is, right or left and up or
+                // down, so that the others can infer the point itself.
+                let t = compose_utterance(None, &s.my_pose, &proposal, lateral, false);
+                let upm = units_per_meter(s.map());
+                let whereabouts = offset_phrase(
+                    (goal.pose.x - s.my_pose.x) / upm,
+                    (goal.pose.y - s.my_pose.y) / upm,
+                )
+                .unwrap_or_else(|| "nearby".to_string());
+                t.replacen(
                     "Staying where I am.",
-                    &format!("Heading to a point {dir}."),
+                    &format!("Heading to a point {whereabouts}."),
                     1,
-                );
-                t
+                )
             }
             _ => compose_utterance(
                 place,
@@ -633,6 +654,8 @@ impl LanguageBackend for OfflineBackend {
                 .collect();
             let goal = if est.staying {
                 None
+            } else if let Some(pose) = est.point {
+                Some(Goal { pose, place: None })
             } else {
                 est.best()
                     .and_then(|(i, _)| s.map().places.get(i))
@@ -641,7 +664,7 @@ impl LanguageBackend for OfflineBackend {
                         place: Some(pl.name.clone()),
                     })
             };
-            let confidence = if est.staying {
+            let confidence = if est.staying || est.point.is_some() {
                 1.0
             } else {
                 est.best().map(|b| b.1).unwrap_or(0.0)

@@ -94,6 +94,12 @@ pub struct UtteranceCues {
     pub intent: Option<Intent>,
     /// The side the speaker says it will keep to.
     pub lateral: Option<Side>,
+    /// Where the speaker says its destination lies from where it stands, in metres in the
+    /// map frame (+x right, +y down): the sum of every "N m to the right / left / up / down"
+    /// it said ("a point 40 m to the right and 3.5 m down" gives `[40, 3.5]`). This is how
+    /// a destination that is no place of the map is told.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub offset_m: Option<[f64; 2]>,
 }
 
 impl UtteranceCues {
@@ -130,6 +136,115 @@ pub fn direction_phrase(dx: f64, dy: f64, min_len: f64) -> Option<&'static str> 
         6 => "above",
         _ => "on the upper right",
     })
+}
+
+/// The phrase for a destination `(dx, dy)` metres away in the map frame (+y down), to a
+/// tenth of a metre, as [`parse_offset`] reads it back: "40 m to the right", "12.5 m to the
+/// left and 3 m down". `None` when both components round to zero or are not finite.
+pub fn offset_phrase(dx_m: f64, dy_m: f64) -> Option<String> {
+    let tenths = |v: f64| {
+        let t = (v * 10.0).round();
+        (t.is_finite() && t.abs() <= 10.0 * MAX_OFFSET_M).then_some(t)
+    };
+    let (tx, ty) = (tenths(dx_m)?, tenths(dy_m)?);
+    let metres = |t: f64| {
+        let v = t.abs() / 10.0;
+        if t % 10.0 == 0.0 {
+            format!("{v:.0} m")
+        } else {
+            format!("{v:.1} m")
+        }
+    };
+    let mut parts = vec![];
+    if tx != 0.0 {
+        let side = if tx > 0.0 { "right" } else { "left" };
+        parts.push(format!("{} to the {side}", metres(tx)));
+    }
+    if ty != 0.0 {
+        let way = if ty > 0.0 { "down" } else { "up" };
+        parts.push(format!("{} {way}", metres(ty)));
+    }
+    (!parts.is_empty()).then(|| parts.join(" and "))
+}
+
+/// The largest offset component [`parse_offset`] accepts, metres; larger numbers are not
+/// distances on any lot.
+const MAX_OFFSET_M: f64 = 100_000.0;
+
+/// Reads a destination's offset from the speaker out of any text: every "N m (to the)
+/// right / left / up / down" (also metres, meters, east, west, north, south, above, below,
+/// "40m"), summed, in metres in the map frame (+y down). `None` when there is none. Reads
+/// the first [`MAX_PARSE_CHARS`] characters.
+pub fn parse_offset(text: &str) -> Option<[f64; 2]> {
+    #[derive(PartialEq)]
+    enum Tok {
+        Num(f64),
+        Word(String),
+        Stop,
+    }
+    let chars: Vec<char> = text.chars().take(MAX_PARSE_CHARS).collect();
+    let mut toks = vec![];
+    let mut i = 0;
+    while i < chars.len() && toks.len() < MAX_TOKENS {
+        let c = chars[i];
+        if c.is_ascii_digit() {
+            let start = i;
+            while i < chars.len() && chars[i].is_ascii_digit() {
+                i += 1;
+            }
+            if i + 1 < chars.len() && chars[i] == '.' && chars[i + 1].is_ascii_digit() {
+                i += 1;
+                while i < chars.len() && chars[i].is_ascii_digit() {
+                    i += 1;
+                }
+            }
+            let n: String = chars[start..i].iter().collect();
+            toks.push(n.parse().map_or(Tok::Stop, Tok::Num));
+        } else if c.is_alphabetic() {
+            let start = i;
+            while i < chars.len() && chars[i].is_alphabetic() {
+                i += 1;
+            }
+            let w: String = chars[start..i].iter().collect();
+            toks.push(Tok::Word(w.to_lowercase()));
+        } else {
+            if !c.is_whitespace() && c != '-' {
+                toks.push(Tok::Stop);
+            }
+            i += 1;
+        }
+    }
+    let word = |k: usize| match toks.get(k) {
+        Some(Tok::Word(w)) => w.as_str(),
+        _ => "",
+    };
+    let (mut x, mut y, mut found) = (0.0_f64, 0.0_f64, false);
+    for (k, t) in toks.iter().enumerate() {
+        let Tok::Num(n) = t else { continue };
+        let metres = matches!(word(k + 1), "m" | "metre" | "metres" | "meter" | "meters");
+        if !(metres && n.is_finite() && *n <= MAX_OFFSET_M) {
+            continue;
+        }
+        let mut j = k + 2;
+        while matches!(
+            word(j),
+            "to" | "towards" | "toward" | "the" | "further" | "farther"
+        ) && j < k + 5
+        {
+            j += 1;
+        }
+        let (ux, uy) = match word(j) {
+            "right" | "east" | "rightwards" => (1.0, 0.0),
+            "left" | "west" | "leftwards" => (-1.0, 0.0),
+            "down" | "below" | "south" | "downwards" => (0.0, 1.0),
+            "up" | "above" | "north" | "upwards" => (0.0, -1.0),
+            _ => continue,
+        };
+        x += ux * n;
+        y += uy * n;
+        found = true;
+    }
+    found.then_some([x, y])
 }
 
 /// How a destination is named in an utterance: "the exit", "charging spot B",
@@ -678,6 +793,7 @@ pub fn parse_utterance(text: &str) -> UtteranceCues {
         }
     }
     cues.intent = decide_intent(&votes);
+    cues.offset_m = parse_offset(text);
     cues
 }
 
@@ -787,6 +903,57 @@ mod tests {
         assert_eq!(c.intent, Some(Intent::Stay));
         let t = compose_utterance(Some(&s3), &from, &Proposal::CarryOn, None, true);
         assert_eq!(parse_utterance(&t).intent, None);
+    }
+
+    #[test]
+    fn offsets_are_said_to_a_tenth_of_a_metre_and_read_back() {
+        assert_eq!(
+            offset_phrase(40.0, 0.0).as_deref(),
+            Some("40 m to the right")
+        );
+        assert_eq!(
+            offset_phrase(-12.46, 3.04).as_deref(),
+            Some("12.5 m to the left and 3 m down")
+        );
+        assert_eq!(offset_phrase(0.0, -0.25).as_deref(), Some("0.3 m up"));
+        assert_eq!(offset_phrase(0.04, -0.04), None);
+        assert_eq!(offset_phrase(f64::NAN, 1.0), None);
+        assert_eq!(offset_phrase(1e12, 1.0), None);
+        for (dx, dy) in [(40.0, 0.0), (-12.46, 3.04), (0.0, -0.25), (7.0, 7.77)] {
+            let phrase = offset_phrase(dx, dy).unwrap_or_default();
+            let text = format!("Heading to a point {phrase}. I will wait for you to pass.");
+            let [x, y] = parse_utterance(&text).offset_m.unwrap_or([f64::NAN; 2]);
+            assert!(
+                (x - dx).abs() <= 0.05 + 1e-9 && (y - dy).abs() <= 0.05 + 1e-9,
+                "{text}: {x}, {y}"
+            );
+        }
+    }
+
+    #[test]
+    fn offsets_are_read_from_anyone() {
+        assert_eq!(
+            parse_offset("about 40m east, then 2 metres north"),
+            Some([40.0, -2.0])
+        );
+        assert_eq!(
+            parse_offset("a point 7.5 meters further down"),
+            Some([0.0, 7.5])
+        );
+        assert_eq!(
+            parse_offset("3 m to the left and 1 m to the left"),
+            Some([-4.0, 0.0])
+        );
+        // A number of metres with no direction, or a direction with no metres, is no offset.
+        assert_eq!(parse_offset("car_2 is 5 m away"), None);
+        assert_eq!(parse_offset("I waited 5 minutes on the right"), None);
+        assert_eq!(parse_offset("heading to spot 3 on the left"), None);
+        assert_eq!(parse_offset("1000001 m right"), None);
+        let junk = "9".repeat(5000) + " m right";
+        assert_eq!(parse_offset(&junk), None);
+        assert!(parse_utterance("Heading to the exit on the right.")
+            .offset_m
+            .is_none());
     }
 
     #[test]

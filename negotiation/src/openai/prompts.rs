@@ -13,6 +13,8 @@
 use crate::backend::{
     GoalContext, InstructionContext, ProgramContext, Situation, UtteranceContext,
 };
+use crate::offline::goals::units_per_meter;
+use crate::offline::utterance::offset_phrase;
 use cape_planner::geom::Pose;
 use cape_planner::map::PlaceKind;
 use std::fmt::Write as _;
@@ -71,11 +73,20 @@ pub fn utterance(ctx: &UtteranceContext<'_>, with_image: bool) -> Prompt {
     }
     write_peers(&mut u, s, false);
     write_said(&mut u, s);
+    // A goal that is no place of the map can only be told by how far it is: the offline
+    // listeners read "N m to the right / left / up / down" back into the point.
+    let heading = if s.my_goal.as_ref().is_some_and(|g| g.place.is_none()) {
+        "where you are heading: your goal is no named place, so say how far it is from you \
+         in metres, right or left and up or down, as \"a point 12 m to the right and 3 m \
+         down\" (up is towards the top of the map); no coordinates"
+    } else {
+        "where you are heading, in relative directions only (upper, lower, left, right, \
+         near, far, towards the exit side); no spot numbers or coordinates"
+    };
     let _ = writeln!(
         u,
         "\nSay, in one or two short sentences:\n\
-         1. where you are heading, in relative directions only (upper, lower, left, right, \
-         near, far, towards the exit side); no spot numbers or coordinates;\n\
+         1. {heading};\n\
          2. a way to coordinate if your paths may meet: that you will wait, that you would \
          like to go first, that you will keep to one side, or what another vehicle could do \
          (for example back up a little).\n\
@@ -314,6 +325,11 @@ fn write_me(u: &mut String, s: &Situation<'_>) {
                 .as_deref()
                 .and_then(|name| s.map().place(name))
                 .map(|p| format!(", {} {}", kind_name(p.kind), p.name))
+                .or_else(|| {
+                    let upm = units_per_meter(s.map());
+                    let (dx, dy) = (g.pose.x - s.my_pose.x, g.pose.y - s.my_pose.y);
+                    offset_phrase(dx / upm, dy / upm).map(|o| format!(", {o} from here"))
+                })
                 .unwrap_or_default();
             let _ = writeln!(u, "; my goal is {}{place}.", fmt_pose(&g.pose));
         }
@@ -451,6 +467,54 @@ mod tests {
             Some(("DSL program", "car_1"))
         );
         assert_eq!(task_line("Write a program."), None);
+    }
+
+    #[test]
+    fn a_goal_that_is_no_place_is_told_in_metres() {
+        use crate::backend::{Goal, Situation, UtteranceContext};
+        use cape_planner::collision::World;
+        use cape_planner::geom::VehicleParams;
+        use cape_planner::map::Map;
+        let map = Map {
+            name: "empty_lot".into(),
+            width: 5000.0,
+            height: 2000.0,
+            units_per_meter: 100.0,
+            obstacles: vec![],
+            places: vec![],
+        };
+        let world = World::new(&map, VehicleParams::default());
+        let situation = Situation {
+            me: "car_1".into(),
+            my_pose: Pose::new(1000.0, 1000.0, 0.0),
+            my_history: vec![],
+            my_goal: Some(Goal {
+                pose: Pose::new(2990.0, 700.0, 0.0),
+                place: None,
+            }),
+            peers: vec![],
+            members: vec!["car_1".into()],
+            round: 0,
+            utterances: vec![],
+            world: &world,
+        };
+        let p = utterance(
+            &UtteranceContext {
+                situation,
+                my_path: None,
+            },
+            false,
+        );
+        assert!(
+            p.user.contains("19.9 m to the right and 3 m up from here"),
+            "{}",
+            p.user
+        );
+        assert!(
+            p.user.contains("say how far it is from you in metres"),
+            "{}",
+            p.user
+        );
     }
 
     #[test]
