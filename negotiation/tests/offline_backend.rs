@@ -9,7 +9,7 @@ use cape_negotiation::backend::{
     Goal, GoalContext, InstructionContext, LanguageBackend, PeerTrack, ProgramContext, Situation,
     Spoken, UtteranceContext,
 };
-use cape_negotiation::offline::{parse_instruction, OfflineBackend};
+use cape_negotiation::offline::{parse_instruction, OfflineBackend, STALLED_STEPS};
 use cape_planner::collision::World;
 use cape_planner::costmap::CostMap;
 use cape_planner::geom::{Pose, VehicleParams};
@@ -361,6 +361,78 @@ fn nobody_waits_for_a_member_that_stays() {
     assert!(waits.is_empty(), "{plan:?}");
     let (waits, plan) = plan_with("Heading to parking spot 5. I will wait for you to pass.");
     assert_eq!(waits, vec!["car_2".to_string()], "{plan:?}");
+}
+
+/// A pair that has stood for `STALLED_STEPS` is decided by the priority order, which the
+/// liveness rule rotates at each re-open, not by who stands in whose way: the one the
+/// geometry lets go first may be unable to go (in the six-car suite's `gen-013`, a car at
+/// the exit's mouth that cannot turn into it without sweeping the nose of the car that waits
+/// for it), and the geometry says the same at every re-open.
+#[test]
+fn a_pair_that_has_stood_long_goes_by_the_rotated_order() {
+    let (map, v, world) = lot();
+    let cm = CostMap::new(&map, &v);
+    // car_1 came east along the top aisle for the exit; car_2 stands on that aisle ahead of
+    // it, for spot 4 just north of it: car_2 is in car_1's way, car_1 not in car_2's.
+    let car_1_track = polyline(&[(700.0, 950.0), (2300.0, 950.0)], v.max_step);
+    let car_2_track = vec![Pose::new(2900.0, 950.0, 90.0)];
+    let stood = |track: &[Pose], steps: usize| {
+        let mut t = track.to_vec();
+        t.extend(std::iter::repeat_n(*track.last().expect("pose"), steps));
+        t
+    };
+    let cars_standing = |steps: usize| {
+        [
+            Car {
+                id: "car_1",
+                goal: "8",
+                history: stood(&car_1_track, steps),
+            },
+            Car {
+                id: "car_2",
+                goal: "4",
+                history: stood(&car_2_track, steps),
+            },
+        ]
+    };
+    let backend = OfflineBackend::new();
+    // Turns in the cars' order (the priority order), each seeing what was said before it.
+    let talk = |cars: &[Car; 2]| -> Vec<String> {
+        let mut said: Vec<Spoken> = vec![];
+        for me in 0..cars.len() {
+            let ctx = UtteranceContext {
+                situation: situation(&world, cars, me, &said),
+                my_path: Some(route(&cm, &world, &cars[me])),
+            };
+            let text = backend.utterance(&ctx).expect("utterance");
+            said.push(spoken(cars[me].id, &text));
+        }
+        said.into_iter().map(|s| s.text).collect()
+    };
+    // Standing one step short of it: car_2 goes first to clear car_1's way, though car_1
+    // is first in the order.
+    let said = talk(&cars_standing(STALLED_STEPS - 1));
+    assert!(
+        said[0].contains("I will wait for car_2 to pass"),
+        "{said:?}"
+    );
+    assert!(said[1].contains("I will go first"), "{said:?}");
+    // Stood for STALLED_STEPS: car_1, first in this round's order, goes first.
+    let stalled = cars_standing(STALLED_STEPS);
+    let said = talk(&stalled);
+    assert!(said[0].contains("I will go first"), "{said:?}");
+    assert!(
+        said[1].contains("I will wait for car_1 to pass"),
+        "{said:?}"
+    );
+    // The order rotated at the next re-open: car_2 first, and it goes first.
+    let [first, second] = stalled;
+    let said = talk(&[second, first]);
+    assert!(said[0].contains("I will go first"), "{said:?}");
+    assert!(
+        said[1].contains("I will wait for car_2 to pass"),
+        "{said:?}"
+    );
 }
 
 /// The backend remembers shared routes, costs from points and utterances' cues; what it

@@ -154,6 +154,20 @@ async fn bare_pose_goals_are_told_and_inferred_on_a_crowded_lot() {
     assert!(as_the_point > 0, "car_1's goal is inferred while it drives");
 }
 
+/// Two cars that block each other at the exit's mouth (the six-car suite's `gen-013`): the
+/// one with the way cannot turn into the exit without sweeping the other, which waits for
+/// it and cannot step out of its reach. Once both have stood `STALLED_STEPS`, the rotated
+/// priority order decides between them rather than the geometry, and every car gets home.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_pair_blocking_each_other_at_the_exit_goes_by_the_rotated_order() {
+    let _one = ONE_AT_A_TIME.lock().await;
+    let out = temp_dir("agents_exit_mouth");
+    let r = run(&in_process(&fixture("exit_mouth_6car.toml"), &out))
+        .await
+        .expect("run");
+    assert_clean_success(&r);
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn two_cars_as_processes() {
     let _one = ONE_AT_A_TIME.lock().await;

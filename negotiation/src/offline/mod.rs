@@ -19,7 +19,11 @@
 //! member along the grid cost-to-go towards that goal for [`OfflineConfig::route_horizon`]
 //! steps, and calls two members in each other's way when those coarse routes come within
 //! `width + separation + 2 × safety_margin` of each other (a member that stays where it is
-//! is in nobody's way: it never passes, so nobody waits for it). The goal step's answers
+//! is in nobody's way: it never passes, so nobody waits for it). Between two members in each
+//! other's way, the one standing in the other's route goes first to clear it; but two that
+//! have both stood [`STALLED_STEPS`] go by the priority order, which the liveness rule
+//! rotates at each re-open (design §7.9), since the geometry would give the way to the same
+//! one, which has not taken it, at every re-open. The goal step's answers
 //! ([`InstructionContext::inferred`], possibly from another backend) are for the planner's
 //! predictions, not for this rule.
 //!
@@ -412,6 +416,26 @@ fn goes_somewhere(route: &[Point]) -> bool {
     route.len() > 1
 }
 
+/// Steps two members of a session must both have stood for before the priority order, not
+/// who stands in whose way, decides between them: the negotiator's default `max_hold_steps`,
+/// after which a held vehicle re-opens with the order rotated.
+pub const STALLED_STEPS: usize = 10;
+
+/// Has the vehicle whose track (oldest first) is `track` stood where it is, heading
+/// included, for the last `steps` steps? An unknown or shorter track has not.
+fn has_stood(track: &Option<Vec<Pose>>, steps: usize) -> bool {
+    let Some(track) = track else {
+        return false;
+    };
+    let Some(now) = track.last() else {
+        return false;
+    };
+    track.len() > steps
+        && track[track.len() - 1 - steps..]
+            .iter()
+            .all(|p| p.distance(now) <= 1e-6 && (p.theta - now.theta).abs() <= 1e-6)
+}
+
 /// Two coarse routes closer than this are in each other's way.
 fn conflict_threshold(v: &VehicleParams) -> f64 {
     v.footprint.width + v.separation + 2.0 * v.safety_margin
@@ -526,6 +550,7 @@ impl LanguageBackend for OfflineBackend {
         let order = instruction::go_order(&members, &cues);
         let threshold = conflict_threshold(v);
         let my_rank = order.iter().position(|m| *m == s.me).unwrap_or(order.len());
+        let i_have_stood = has_stood(&s.track_of(&s.me), STALLED_STEPS);
         let mut in_way_before = vec![];
         let mut in_way = vec![];
         for (rank, m) in order.iter().enumerate() {
@@ -546,8 +571,15 @@ impl LanguageBackend for OfflineBackend {
                 .pose_of(m)
                 .is_some_and(|p| instruction::stands_in_the_way(&my_route, &p.point(), threshold));
             let going = r.len() > 1;
+            // The two of us standing for STALLED_STEPS: whichever the geometry let go first
+            // has not gone (the other stands in the sweep of its turn, say, and cannot back
+            // out of its reach), and the geometry would say the same at every re-open. The
+            // priority order decides instead, which the liveness rule rotates at each re-open
+            // (design §7.9), so that each of the pair in turn gets the way.
+            let stalled = i_have_stood && has_stood(&s.track_of(m), STALLED_STEPS);
             let before = match (theirs_blocked, mine_blocked) {
                 _ if stuck => true,
+                _ if stalled => rank < my_rank,
                 (true, false) if going => false,
                 (false, true) if going => true,
                 _ => rank < my_rank,
