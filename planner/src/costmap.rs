@@ -458,6 +458,8 @@ pub struct CostMap {
     grid: OccupancyGrid,
     /// One field per place, in [`Map::places`] order, with the place's name.
     fields: Vec<(String, CostToGo)>,
+    /// How far round its goal every field is seeded: half the vehicle's length.
+    seed_radius: f64,
 }
 
 impl CostMap {
@@ -472,13 +474,22 @@ impl CostMap {
     pub fn with_cell(map: &Map, vehicle: &VehicleParams, cell: f64) -> CostMap {
         let half_width = 0.5 * vehicle.footprint.width;
         let grid = OccupancyGrid::new(map, half_width, vehicle.safety_margin, cell);
-        let seed = 0.5 * vehicle.footprint.length;
+        let seed_radius = 0.5 * vehicle.footprint.length;
         let fields = map
             .places
             .iter()
-            .map(|p| (p.name.clone(), CostToGo::new(&grid, p.pose.point(), seed)))
+            .map(|p| {
+                (
+                    p.name.clone(),
+                    CostToGo::new(&grid, p.pose.point(), seed_radius),
+                )
+            })
             .collect();
-        CostMap { grid, fields }
+        CostMap {
+            grid,
+            fields,
+            seed_radius,
+        }
     }
 
     /// The occupancy grid the fields were computed on.
@@ -548,18 +559,14 @@ impl CostMap {
 
     /// A route from `from` to an arbitrary point `goal`: the straight segment when every
     /// cell along it is free (no route is shorter, and no field need be built), else the
-    /// route down [`CostMap::field_to`]`(goal, seed_radius)`. `None` when `goal` cannot be
-    /// reached from `from`.
-    pub fn route_to_point(
-        &self,
-        from: &Point,
-        goal: Point,
-        seed_radius: f64,
-    ) -> Option<Vec<Point>> {
+    /// route down a field to `goal` seeded as the places' fields are. `None` when `goal`
+    /// cannot be reached from `from`.
+    pub fn route_to_point(&self, from: &Point, goal: Point) -> Option<Vec<Point>> {
         if self.grid.segment_is_free(from, &goal) {
             return Some(vec![*from, goal]);
         }
-        self.field_to(goal, seed_radius).route(&self.grid, from)
+        self.field_to(goal, self.seed_radius)
+            .route(&self.grid, from)
     }
 }
 
@@ -610,14 +617,13 @@ mod tests {
         let m = wall_map();
         let cm = CostMap::new(&m, &VehicleParams::default());
         let (a, b) = (Point::new(300.0, 300.0), Point::new(700.0, 500.0));
-        assert_eq!(cm.route_to_point(&a, b, 100.0), Some(vec![a, b]));
+        assert_eq!(cm.route_to_point(&a, b), Some(vec![a, b]));
         // Across the wall: the field's route, round the gap at the bottom.
         let c = Point::new(1700.0, 300.0);
         assert!(!cm.grid().segment_is_free(&a, &c));
-        let r = cm
-            .route_to_point(&a, c, 100.0)
-            .expect("a route round the wall");
-        let field = cm.field_to(c, 100.0).route(cm.grid(), &a);
+        let r = cm.route_to_point(&a, c).expect("a route round the wall");
+        let seed = 0.5 * VehicleParams::default().footprint.length;
+        let field = cm.field_to(c, seed).route(cm.grid(), &a);
         assert_eq!(Some(r.clone()), field);
         assert!(r.len() > 2 && r.iter().any(|p| p.y > 700.0), "{r:?}");
         let nowhere = Point::new(f64::NAN, 0.0);

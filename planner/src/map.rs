@@ -140,6 +140,17 @@ impl Map {
         self.places.iter().filter(|p| p.kind == PlaceKind::Exit)
     }
 
+    /// How many map units make a metre: [`Map::units_per_meter`], or 1 when that is not a
+    /// positive number (a map built in code), so that metres can always be told.
+    pub fn metre(&self) -> f64 {
+        let upm = self.units_per_meter;
+        if upm.is_finite() && upm > 0.0 {
+            upm
+        } else {
+            1.0
+        }
+    }
+
     /// The place with this name.
     pub fn place(&self, name: &str) -> Option<&Place> {
         self.places.iter().find(|p| p.name == name)

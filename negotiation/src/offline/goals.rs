@@ -206,21 +206,10 @@ pub fn infer_goal_with<C: AsRef<[Option<f64>]>>(
     }
 }
 
-/// How many map units make a metre on `map`; 1 for a map whose figure is not a positive
-/// number (one built in code), the same for the speaker and every listener.
-pub(crate) fn units_per_meter(map: &Map) -> f64 {
-    let upm = map.units_per_meter;
-    if upm.is_finite() && upm > 0.0 {
-        upm
-    } else {
-        1.0
-    }
-}
-
 /// The pose `offset_m` metres (map frame) from `from`, facing from `from` towards it (or as
 /// `from` faces, for a zero offset); `None` when it is not finite.
 fn said_point(map: &Map, from: &Pose, offset_m: [f64; 2]) -> Option<Pose> {
-    let upm = units_per_meter(map);
+    let upm = map.metre();
     let (dx, dy) = (offset_m[0] * upm, offset_m[1] * upm);
     let to = Point::new(from.x + dx, from.y + dy);
     let theta = heading_deg(&from.point(), &to).unwrap_or(from.theta);

@@ -60,11 +60,10 @@ use cape_planner::collision::World;
 use cape_planner::costmap::CostMap;
 use cape_planner::geom::{Point, Pose, VehicleParams};
 use cape_planner::map::{Map, Place};
-use goals::units_per_meter;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex, OnceLock};
-use utterance::{compose_utterance, offset_phrase, Proposal};
+use utterance::{compose_utterance, offset_phrase_between, Proposal};
 
 /// The offline backend's settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -335,8 +334,7 @@ impl OfflineBackend {
         let route = if est.staying {
             None
         } else if let Some(point) = est.point {
-            let seed = 0.5 * situation.world.vehicle().footprint.length;
-            cm.route_to_point(&pose.point(), point.point(), seed)
+            cm.route_to_point(&pose.point(), point.point())
         } else {
             est.best()
                 .and_then(|(i, _)| cm.route_to_place(i, &pose.point()))
@@ -422,11 +420,8 @@ fn goes_somewhere(route: &[Point]) -> bool {
 pub const STALLED_STEPS: usize = 10;
 
 /// Has the vehicle whose track (oldest first) is `track` stood where it is, heading
-/// included, for the last `steps` steps? An unknown or shorter track has not.
-fn has_stood(track: &Option<Vec<Pose>>, steps: usize) -> bool {
-    let Some(track) = track else {
-        return false;
-    };
+/// included, for the last `steps` steps? A shorter track has not.
+fn has_stood(track: &[Pose], steps: usize) -> bool {
     let Some(now) = track.last() else {
         return false;
     };
@@ -524,11 +519,7 @@ impl LanguageBackend for OfflineBackend {
             (_, Some(goal)) if goal.pose.is_finite() => {
                 let field = match place.and_then(|pl| cm.place_index(&pl.name)) {
                     Some(i) => cm.route_to_place(i, &s.my_pose.point()),
-                    None => cm.route_to_point(
-                        &s.my_pose.point(),
-                        goal.pose.point(),
-                        0.5 * v.footprint.length,
-                    ),
+                    None => cm.route_to_point(&s.my_pose.point(), goal.pose.point()),
                 };
                 let pts = field.unwrap_or_else(|| vec![s.my_pose.point()]);
                 resample_points(&pts, v.max_step, self.config.route_horizon)
@@ -550,7 +541,7 @@ impl LanguageBackend for OfflineBackend {
         let order = instruction::go_order(&members, &cues);
         let threshold = conflict_threshold(v);
         let my_rank = order.iter().position(|m| *m == s.me).unwrap_or(order.len());
-        let i_have_stood = has_stood(&s.track_of(&s.me), STALLED_STEPS);
+        let i_have_stood = has_stood(&s.track_of(&s.me).unwrap_or_default(), STALLED_STEPS);
         let mut in_way_before = vec![];
         let mut in_way = vec![];
         for (rank, m) in order.iter().enumerate() {
@@ -570,18 +561,18 @@ impl LanguageBackend for OfflineBackend {
             let mine_blocked = s
                 .pose_of(m)
                 .is_some_and(|p| instruction::stands_in_the_way(&my_route, &p.point(), threshold));
-            let going = r.len() > 1;
             // The two of us standing for STALLED_STEPS: whichever the geometry let go first
             // has not gone (the other stands in the sweep of its turn, say, and cannot back
             // out of its reach), and the geometry would say the same at every re-open. The
             // priority order decides instead, which the liveness rule rotates at each re-open
             // (design §7.9), so that each of the pair in turn gets the way.
-            let stalled = i_have_stood && has_stood(&s.track_of(m), STALLED_STEPS);
+            let stalled =
+                i_have_stood && has_stood(&s.track_of(m).unwrap_or_default(), STALLED_STEPS);
             let before = match (theirs_blocked, mine_blocked) {
                 _ if stuck => true,
                 _ if stalled => rank < my_rank,
-                (true, false) if going => false,
-                (false, true) if going => true,
+                (true, false) => false,
+                (false, true) => true,
                 _ => rank < my_rank,
             };
             if before {
@@ -622,12 +613,8 @@ impl LanguageBackend for OfflineBackend {
                 // A goal that is not a named place: how far it is, right or left and up or
                 // down, so that the others can infer the point itself.
                 let t = compose_utterance(None, &s.my_pose, &proposal, lateral, false);
-                let upm = units_per_meter(s.map());
-                let whereabouts = offset_phrase(
-                    (goal.pose.x - s.my_pose.x) / upm,
-                    (goal.pose.y - s.my_pose.y) / upm,
-                )
-                .unwrap_or_else(|| "nearby".to_string());
+                let whereabouts = offset_phrase_between(s.map(), &s.my_pose, &goal.pose)
+                    .unwrap_or_else(|| "nearby".to_string());
                 t.replacen(
                     "Staying where I am.",
                     &format!("Heading to a point {whereabouts}."),

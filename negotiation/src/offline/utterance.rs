@@ -18,7 +18,7 @@
 //! Invariants: deterministic, no I/O, total (no input panics).
 
 use cape_planner::geom::Pose;
-use cape_planner::map::{Place, PlaceKind};
+use cape_planner::map::{Map, Place, PlaceKind};
 use serde::{Deserialize, Serialize};
 
 /// The most characters of an utterance that are read; the rest is ignored.
@@ -165,6 +165,12 @@ pub fn offset_phrase(dx_m: f64, dy_m: f64) -> Option<String> {
         parts.push(format!("{} {way}", metres(ty)));
     }
     (!parts.is_empty()).then(|| parts.join(" and "))
+}
+
+/// [`offset_phrase`] for where `to` lies from `from` on `map` (map units turned to metres).
+pub fn offset_phrase_between(map: &Map, from: &Pose, to: &Pose) -> Option<String> {
+    let upm = map.metre();
+    offset_phrase((to.x - from.x) / upm, (to.y - from.y) / upm)
 }
 
 /// The largest offset component [`parse_offset`] accepts, metres; larger numbers are not

@@ -13,8 +13,7 @@
 use crate::backend::{
     GoalContext, InstructionContext, ProgramContext, Situation, UtteranceContext,
 };
-use crate::offline::goals::units_per_meter;
-use crate::offline::utterance::offset_phrase;
+use crate::offline::utterance::offset_phrase_between;
 use cape_planner::geom::Pose;
 use cape_planner::map::PlaceKind;
 use std::fmt::Write as _;
@@ -326,9 +325,8 @@ fn write_me(u: &mut String, s: &Situation<'_>) {
                 .and_then(|name| s.map().place(name))
                 .map(|p| format!(", {} {}", kind_name(p.kind), p.name))
                 .or_else(|| {
-                    let upm = units_per_meter(s.map());
-                    let (dx, dy) = (g.pose.x - s.my_pose.x, g.pose.y - s.my_pose.y);
-                    offset_phrase(dx / upm, dy / upm).map(|o| format!(", {o} from here"))
+                    offset_phrase_between(s.map(), &s.my_pose, &g.pose)
+                        .map(|o| format!(", {o} from here"))
                 })
                 .unwrap_or_default();
             let _ = writeln!(u, "; my goal is {}{place}.", fmt_pose(&g.pose));
